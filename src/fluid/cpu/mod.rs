@@ -1,0 +1,201 @@
+//! The CPU reference fluid backend, generic over f32 and f64, multi-threaded with rayon.
+//!
+//! Each kernel of the GPU backend has its twin here, in a file of the same name: `stream_collide`,
+//! `bounce_back_links` and `update_fields`. This backend defines what the GPU must reproduce; it is
+//! written for clarity first and speed second, and never depends on the GPU code.
+
+pub mod bounce_back_links;
+pub mod collide;
+pub mod stream_collide;
+pub mod update_fields;
+
+use super::{Fields, FluidError, FluidSolver, Grid, Link, LinkForce};
+use crate::lattice::{Q, W};
+use collide::Relaxation;
+
+/// The floating-point types the CPU backend runs in.
+pub trait Real: num_traits::Float + Send + Sync + Default + std::fmt::Debug + 'static {
+    const NAME: &'static str;
+    fn of(x: f64) -> Self;
+    fn as_f64(self) -> f64;
+}
+
+impl Real for f32 {
+    const NAME: &'static str = "f32";
+    #[inline(always)]
+    fn of(x: f64) -> Self {
+        x as f32
+    }
+    #[inline(always)]
+    fn as_f64(self) -> f64 {
+        self as f64
+    }
+}
+
+impl Real for f64 {
+    const NAME: &'static str = "f64";
+    #[inline(always)]
+    fn of(x: f64) -> Self {
+        x
+    }
+    #[inline(always)]
+    fn as_f64(self) -> f64 {
+        self
+    }
+}
+
+/// What a fluid backend needs to start: the lattice, its solid cells, the operator and the rest density.
+#[derive(Clone, Debug)]
+pub struct FluidSetup {
+    pub grid: Grid,
+    /// One flag per cell; solid cells are neither collided nor streamed into.
+    pub solid: Vec<bool>,
+    pub relaxation: Relaxation,
+    pub rho0: f64,
+    pub body_force: [f64; 3],
+}
+
+/// The CPU reference backend.
+pub struct CpuFluid<T: Real> {
+    grid: Grid,
+    solid: Vec<bool>,
+    relaxation: Relaxation,
+    rho0: f64,
+    body_force: [f64; 3],
+    /// Post-collision deviations of the current step (structure-of-arrays).
+    current: Vec<T>,
+    /// The other half of the ping-pong pair.
+    next: Vec<T>,
+    links: Vec<Link>,
+    forces: Vec<LinkForce>,
+}
+
+impl<T: Real> CpuFluid<T> {
+    /// A fluid at rest at the rest density.
+    pub fn new(setup: FluidSetup) -> Result<Self, FluidError> {
+        let n = setup.grid.cells();
+        if setup.solid.len() != n {
+            return Err(FluidError::BadLength { what: "solid mask", got: setup.solid.len(), want: n });
+        }
+        Ok(Self {
+            grid: setup.grid,
+            solid: setup.solid,
+            relaxation: setup.relaxation,
+            rho0: setup.rho0,
+            body_force: setup.body_force,
+            current: vec![T::zero(); Q * n],
+            next: vec![T::zero(); Q * n],
+            links: Vec::new(),
+            forces: Vec::new(),
+        })
+    }
+
+    /// Sets every fluid cell to the equilibrium of the given density and velocity fields.
+    pub fn set_equilibrium(&mut self, density: impl Fn(usize) -> f64, velocity: impl Fn(usize) -> [f64; 3]) {
+        let n = self.grid.cells();
+        for c in 0..n {
+            if self.solid[c] {
+                continue;
+            }
+            let rho = density(c);
+            let u = velocity(c).map(T::of);
+            let drho = T::of(rho - self.rho0);
+            for i in 0..Q {
+                self.current[i * n + c] = collide::equilibrium(i, drho, T::of(rho), u);
+            }
+        }
+    }
+
+    pub fn solid(&self) -> &[bool] {
+        &self.solid
+    }
+
+    /// Total mass of the fluid cells, sum over cells of rho_0 + sum_i g_i, accumulated in f64.
+    pub fn mass(&self) -> f64 {
+        let n = self.grid.cells();
+        let fluid = self.solid.iter().filter(|s| !**s).count() as f64;
+        let mut dev = 0.0;
+        for i in 0..Q {
+            dev += (0..n).filter(|&c| !self.solid[c]).map(|c| self.current[i * n + c].as_f64()).sum::<f64>();
+        }
+        fluid * self.rho0 + dev
+    }
+}
+
+impl<T: Real> FluidSolver for CpuFluid<T> {
+    fn describe(&self) -> String {
+        format!("cpu ({}, {} threads)", T::NAME, rayon::current_num_threads())
+    }
+
+    fn grid(&self) -> Grid {
+        self.grid
+    }
+
+    fn set_links(&mut self, links: &[Link]) -> Result<(), FluidError> {
+        bounce_back_links::validate(&self.grid, &self.solid, links)?;
+        self.links = links.to_vec();
+        self.forces = vec![[0.0; 4]; links.len()];
+        Ok(())
+    }
+
+    fn set_body_force(&mut self, force: [f64; 3]) {
+        self.body_force = force;
+    }
+
+    fn step(&mut self) -> Result<(), FluidError> {
+        bounce_back_links::bounce_back_links(
+            &self.grid,
+            &self.links,
+            &mut self.current,
+            &mut self.forces,
+            T::of(self.rho0),
+        );
+        stream_collide::stream_collide(
+            &self.grid,
+            &self.solid,
+            &self.current,
+            &mut self.next,
+            &self.relaxation,
+            T::of(self.rho0),
+            self.body_force.map(T::of),
+        );
+        std::mem::swap(&mut self.current, &mut self.next);
+        Ok(())
+    }
+
+    fn link_forces(&mut self, out: &mut Vec<[f64; 3]>) -> Result<(), FluidError> {
+        out.clear();
+        out.extend(self.forces.iter().map(|f| [f[0] as f64, f[1] as f64, f[2] as f64]));
+        Ok(())
+    }
+
+    fn fields(&mut self) -> Result<Fields, FluidError> {
+        Ok(update_fields::update_fields(&self.grid, &self.solid, &self.current, self.rho0, self.body_force))
+    }
+
+    fn populations(&mut self) -> Result<Vec<f64>, FluidError> {
+        Ok(self.current.iter().map(|v| v.as_f64()).collect())
+    }
+
+    fn set_populations(&mut self, g: &[f64]) -> Result<(), FluidError> {
+        if g.len() != self.current.len() {
+            return Err(FluidError::BadLength { what: "populations", got: g.len(), want: self.current.len() });
+        }
+        for (d, s) in self.current.iter_mut().zip(g) {
+            *d = T::of(*s);
+        }
+        Ok(())
+    }
+}
+
+/// The rest populations w_i rho_0, for turning deviations back into populations.
+pub fn rest_population(i: usize, rho0: f64) -> f64 {
+    W[i] * rho0
+}
+
+/// A raw pointer that rayon workers may share to write disjoint elements of one buffer.
+#[derive(Clone, Copy)]
+pub(crate) struct SharedMut<T>(pub(crate) *mut T);
+// SAFETY: every user writes only elements no other worker touches in the same parallel region.
+unsafe impl<T: Send> Send for SharedMut<T> {}
+unsafe impl<T: Send> Sync for SharedMut<T> {}

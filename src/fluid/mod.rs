@@ -1,0 +1,153 @@
+//! The fluid solver: what every backend (CPU reference, GPU) offers the stepper.
+//!
+//! A backend owns the populations of one lattice and advances them by one LB step: it applies the
+//! boundary links (interpolated bounce-back with the moving-wall term and the momentum-exchange force
+//! of each link) and then the fused stream-and-collide of the bulk. It knows nothing about scenes,
+//! shapes or solids: walls reach it only as a solid mask and a list of [`Link`]s, built by
+//! [`links`] for fixed shapes and by the coupling for moving ones.
+//!
+//! Populations are stored as deviations from their rest values, g_i = f_i - w_i rho_0, so that
+//! single precision keeps the digits of the small flow signals (see DESIGN.md, precision).
+
+pub mod collision;
+pub mod cpu;
+pub mod geometry;
+pub mod gpu;
+pub mod links;
+
+pub use collision::Collision;
+
+use crate::lattice::Q;
+
+/// Dimensions of a lattice, including any solid layers that hold wall links.
+/// Cell (x, y, z) has linear index x + nx (y + ny z); populations are stored structure-of-arrays,
+/// direction-major: population i of cell c sits at i * cells + c.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Grid {
+    pub nx: usize,
+    pub ny: usize,
+    pub nz: usize,
+}
+
+impl Grid {
+    pub fn new(nx: usize, ny: usize, nz: usize) -> Self {
+        Self { nx, ny, nz }
+    }
+
+    pub fn cells(&self) -> usize {
+        self.nx * self.ny * self.nz
+    }
+
+    pub fn index(&self, x: usize, y: usize, z: usize) -> usize {
+        x + self.nx * (y + self.ny * z)
+    }
+
+    pub fn coords(&self, cell: usize) -> [usize; 3] {
+        let x = cell % self.nx;
+        let yz = cell / self.nx;
+        [x, yz % self.ny, yz / self.ny]
+    }
+
+    /// The cell reached from `cell` by the integer offset `d`, wrapping periodically on every axis.
+    /// Walls are represented by solid cells, so the wrap is only ever taken on periodic axes.
+    pub fn offset(&self, cell: usize, d: [i32; 3]) -> usize {
+        let [x, y, z] = self.coords(cell);
+        let w = |v: usize, dv: i32, n: usize| (v as i64 + dv as i64).rem_euclid(n as i64) as usize;
+        self.index(w(x, d[0], self.nx), w(y, d[1], self.ny), w(z, d[2], self.nz))
+    }
+
+    /// Bytes of population storage for two copies (the ping-pong pair) at `bytes_per_value`.
+    pub fn population_bytes(&self, bytes_per_value: usize) -> u64 {
+        2 * Q as u64 * self.cells() as u64 * bytes_per_value as u64
+    }
+}
+
+/// Marks a [`Link`] whose upstream cell (x_f - c_i) is not fluid, so the q < 1/2 branch of the
+/// interpolation cannot use it.
+pub const NO_UPSTREAM: u32 = u32::MAX;
+
+/// One lattice link that crosses a wall: fluid cell `cell`, direction `dir` pointing into the wall.
+///
+/// The population leaving `cell` along `dir` is reflected back into `cell` along the opposite
+/// direction by the interpolated bounce-back of Bouzidi, Firdaouss and Lallemand (2001), with the
+/// moving-wall term of Ladd (1994) for a wall moving at `wall_velocity`. The same record serves fixed
+/// walls (zero velocity, q = 1/2 for half-way bounce-back) and moving solid surfaces.
+///
+/// Keep in sync with `struct Link` in shaders/common.wgsl.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct Link {
+    /// Fluid cell x_f the link starts from.
+    pub cell: u32,
+    /// Direction i, pointing from the fluid cell into the wall.
+    pub dir: u32,
+    /// Cell x_f - c_i, or [`NO_UPSTREAM`] when that cell is not fluid.
+    pub upstream: u32,
+    /// Solid cell x_f + c_i whose slot of the opposite direction receives the reflected population,
+    /// so that the stream step pulls it into x_f like any other neighbour.
+    pub target: u32,
+    /// Wall velocity u_b at the crossing point (x, y, z), lattice units.
+    pub wall_velocity: [f32; 3],
+    /// Fractional distance q in (0, 1] from the fluid cell to the wall along c_i.
+    pub q: f32,
+}
+
+const _: () = assert!(std::mem::size_of::<Link>() == 32);
+const _: () = assert!(std::mem::offset_of!(Link, wall_velocity) == 16);
+const _: () = assert!(std::mem::offset_of!(Link, q) == 28);
+
+/// The wall force of one link for the last step, by momentum exchange (thesis eq. 32),
+/// in lattice units (x, y, z, unused). Keep in sync with `LinkForce` in shaders/common.wgsl.
+pub type LinkForce = [f32; 4];
+
+/// Density and velocity of every cell (solid cells report rest density and zero velocity).
+#[derive(Clone, Debug, Default)]
+pub struct Fields {
+    pub density: Vec<f64>,
+    pub velocity: Vec<[f64; 3]>,
+}
+
+/// Errors a fluid backend reports.
+#[derive(Debug, thiserror::Error)]
+pub enum FluidError {
+    /// The grid does not fit the memory a backend may use.
+    #[error(
+        "the grid of {cells} cells needs {needed} bytes of population storage but {available} bytes are available; \
+         reduce [domain] size or use a backend with more memory"
+    )]
+    OutOfMemory { cells: usize, needed: u64, available: u64 },
+    /// A link refers to a cell or direction outside the lattice.
+    #[error("link {index} is invalid: {reason}")]
+    BadLink { index: usize, reason: String },
+    /// A buffer handed to the backend has the wrong length.
+    #[error("{what} has {got} entries, the lattice needs {want}")]
+    BadLength { what: &'static str, got: usize, want: usize },
+    /// No GPU adapter could be used.
+    #[error("{0}")]
+    NoAdapter(String),
+    /// The GPU reported an error.
+    #[error("GPU error: {0}")]
+    Gpu(String),
+}
+
+/// What a fluid backend offers the stepper. Values cross this interface in f64 whatever the
+/// backend's own precision.
+pub trait FluidSolver {
+    /// A short description: backend, precision and device.
+    fn describe(&self) -> String;
+    fn grid(&self) -> Grid;
+    /// Replaces the link list. Forces reported afterwards are in the order of this list.
+    fn set_links(&mut self, links: &[Link]) -> Result<(), FluidError>;
+    /// Sets the body force density (Guo scheme) applied uniformly from the next step on.
+    fn set_body_force(&mut self, force: [f64; 3]);
+    /// Advances one LB step: bounce-back links, then stream and collide.
+    fn step(&mut self) -> Result<(), FluidError>;
+    /// Momentum-exchange force on the wall of every link, computed during the last step.
+    fn link_forces(&mut self, out: &mut Vec<[f64; 3]>) -> Result<(), FluidError>;
+    /// Density and velocity of every cell after the last step.
+    fn fields(&mut self) -> Result<Fields, FluidError>;
+    /// The population deviations g_i, structure-of-arrays, for parity checks and checkpoints.
+    fn populations(&mut self) -> Result<Vec<f64>, FluidError>;
+    /// Overwrites the population deviations (same layout as [`FluidSolver::populations`]).
+    fn set_populations(&mut self, g: &[f64]) -> Result<(), FluidError>;
+}

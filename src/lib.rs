@@ -1,0 +1,9 @@
+//! ciliasim: a hybrid lattice Boltzmann / lattice spring simulator of actuated elastic cilia and
+//! suspended particles in a microchannel.
+//!
+//! The crate is a library with a thin command line on top (src/main.rs). The folders follow the
+//! architecture: `fluid` (LB backends), `solid` (lattice-spring bodies), `scene` (input files),
+//! `sim` (the stepper assembled from a scene), `output` (HDF5 and XDMF). See README.md.
+
+pub mod fluid;
+pub mod lattice;
