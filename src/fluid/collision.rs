@@ -97,6 +97,29 @@ impl Collision {
     }
 }
 
+/// Relaxation of one collision operator in the form the kernels use.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Relaxation {
+    /// BGK (omega_plus = omega_minus) or TRT.
+    TwoRate { omega_plus: f64, omega_minus: f64 },
+    /// The thesis's Ladd operator with shear and bulk eigenvalues.
+    Ladd { lambda_shear: f64, lambda_bulk: f64 },
+}
+
+impl From<Collision> for Relaxation {
+    fn from(c: Collision) -> Self {
+        match c {
+            Collision::Ladd { lambda_shear, lambda_bulk } => {
+                Relaxation::Ladd { lambda_shear, lambda_bulk }
+            }
+            other => {
+                let (omega_plus, omega_minus) = other.two_rates().expect("BGK and TRT have two rates");
+                Relaxation::TwoRate { omega_plus, omega_minus }
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

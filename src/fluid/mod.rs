@@ -15,7 +15,7 @@ pub mod geometry;
 pub mod gpu;
 pub mod links;
 
-pub use collision::Collision;
+pub use collision::{Collision, Relaxation};
 
 use crate::lattice::Q;
 
@@ -60,6 +60,17 @@ impl Grid {
     pub fn population_bytes(&self, bytes_per_value: usize) -> u64 {
         2 * Q as u64 * self.cells() as u64 * bytes_per_value as u64
     }
+}
+
+/// What a fluid backend needs to start: the lattice, its solid cells, the operator and the rest density.
+#[derive(Clone, Debug)]
+pub struct FluidSetup {
+    pub grid: Grid,
+    /// One flag per cell; solid cells are neither collided nor streamed into.
+    pub solid: Vec<bool>,
+    pub relaxation: Relaxation,
+    pub rho0: f64,
+    pub body_force: [f64; 3],
 }
 
 /// Marks a [`Link`] whose upstream cell (x_f - c_i) is not fluid, so the q < 1/2 branch of the

@@ -9,9 +9,9 @@ pub mod collide;
 pub mod stream_collide;
 pub mod update_fields;
 
-use super::{Fields, FluidError, FluidSolver, Grid, Link, LinkForce};
+use super::{Fields, FluidError, FluidSetup, FluidSolver, Grid, Link, LinkForce};
 use crate::lattice::{Q, W};
-use collide::Relaxation;
+use super::Relaxation;
 
 /// The floating-point types the CPU backend runs in.
 pub trait Real: num_traits::Float + Send + Sync + Default + std::fmt::Debug + 'static {
@@ -42,17 +42,6 @@ impl Real for f64 {
     fn as_f64(self) -> f64 {
         self
     }
-}
-
-/// What a fluid backend needs to start: the lattice, its solid cells, the operator and the rest density.
-#[derive(Clone, Debug)]
-pub struct FluidSetup {
-    pub grid: Grid,
-    /// One flag per cell; solid cells are neither collided nor streamed into.
-    pub solid: Vec<bool>,
-    pub relaxation: Relaxation,
-    pub rho0: f64,
-    pub body_force: [f64; 3],
 }
 
 /// The CPU reference backend.
