@@ -58,7 +58,9 @@ pub const W: [f64; Q] = [
 ];
 
 /// Index of the direction opposite to each direction.
-pub const OPPOSITE: [usize; Q] = [0, 2, 1, 4, 3, 6, 5, 8, 7, 10, 9, 12, 11, 14, 13, 16, 15, 18, 17];
+pub const OPPOSITE: [usize; Q] = [
+    0, 2, 1, 4, 3, 6, 5, 8, 7, 10, 9, 12, 11, 14, 13, 16, 15, 18, 17,
+];
 
 /// Direction `i` as a floating-point vector.
 pub fn velocity(i: usize) -> [f64; 3] {
@@ -136,8 +138,13 @@ mod tests {
                             .sum();
                         let expect = CS2
                             * CS2
-                            * (kron(a, b) * kron(g, d) + kron(a, g) * kron(b, d) + kron(a, d) * kron(b, g));
-                        assert!((m - expect).abs() < 1e-15, "m[{a}{b}{g}{d}] = {m}, want {expect}");
+                            * (kron(a, b) * kron(g, d)
+                                + kron(a, g) * kron(b, d)
+                                + kron(a, d) * kron(b, g));
+                        assert!(
+                            (m - expect).abs() < 1e-15,
+                            "m[{a}{b}{g}{d}] = {m}, want {expect}"
+                        );
                     }
                 }
             }
@@ -153,7 +160,17 @@ mod tests {
                 assert_ne!(C[i], C[j]);
             }
         }
-        assert_eq!(C.iter().filter(|c| c.iter().map(|x| x * x).sum::<i32>() == 1).count(), 6);
-        assert_eq!(C.iter().filter(|c| c.iter().map(|x| x * x).sum::<i32>() == 2).count(), 12);
+        assert_eq!(
+            C.iter()
+                .filter(|c| c.iter().map(|x| x * x).sum::<i32>() == 1)
+                .count(),
+            6
+        );
+        assert_eq!(
+            C.iter()
+                .filter(|c| c.iter().map(|x| x * x).sum::<i32>() == 2)
+                .count(),
+            12
+        );
     }
 }

@@ -7,3 +7,5 @@
 
 pub mod fluid;
 pub mod lattice;
+pub mod scene;
+pub mod sim;

@@ -72,7 +72,9 @@ impl Collision {
             if t.is_finite() && t > 0.5 {
                 Ok(())
             } else {
-                Err(format!("{what} = {t} must be greater than 1/2 (viscosity must be positive)"))
+                Err(format!(
+                    "{what} = {t} must be greater than 1/2 (viscosity must be positive)"
+                ))
             }
         };
         match *self {
@@ -85,8 +87,14 @@ impl Collision {
                     Err(format!("the TRT magic parameter {magic} must be positive"))
                 }
             }
-            Collision::Ladd { lambda_shear, lambda_bulk } => {
-                for (l, what) in [(lambda_shear, "the shear eigenvalue"), (lambda_bulk, "the bulk eigenvalue")] {
+            Collision::Ladd {
+                lambda_shear,
+                lambda_bulk,
+            } => {
+                for (l, what) in [
+                    (lambda_shear, "the shear eigenvalue"),
+                    (lambda_bulk, "the bulk eigenvalue"),
+                ] {
                     if !(l > -2.0 && l < 0.0) {
                         return Err(format!("{what} {l} must lie in (-2, 0)"));
                     }
@@ -109,12 +117,20 @@ pub enum Relaxation {
 impl From<Collision> for Relaxation {
     fn from(c: Collision) -> Self {
         match c {
-            Collision::Ladd { lambda_shear, lambda_bulk } => {
-                Relaxation::Ladd { lambda_shear, lambda_bulk }
-            }
+            Collision::Ladd {
+                lambda_shear,
+                lambda_bulk,
+            } => Relaxation::Ladd {
+                lambda_shear,
+                lambda_bulk,
+            },
             other => {
-                let (omega_plus, omega_minus) = other.two_rates().expect("BGK and TRT have two rates");
-                Relaxation::TwoRate { omega_plus, omega_minus }
+                let (omega_plus, omega_minus) =
+                    other.two_rates().expect("BGK and TRT have two rates");
+                Relaxation::TwoRate {
+                    omega_plus,
+                    omega_minus,
+                }
             }
         }
     }
@@ -128,8 +144,14 @@ mod tests {
     fn tau_one_is_viscosity_one_sixth_in_every_operator() {
         let ops = [
             Collision::Bgk { tau: 1.0 },
-            Collision::Trt { tau: 1.0, magic: TRT_MAGIC_POISEUILLE },
-            Collision::Ladd { lambda_shear: -1.0, lambda_bulk: -1.0 },
+            Collision::Trt {
+                tau: 1.0,
+                magic: TRT_MAGIC_POISEUILLE,
+            },
+            Collision::Ladd {
+                lambda_shear: -1.0,
+                lambda_bulk: -1.0,
+            },
         ];
         for op in ops {
             assert!((op.viscosity() - 1.0 / 6.0).abs() < 1e-15, "{op:?}");
@@ -139,7 +161,10 @@ mod tests {
 
     #[test]
     fn trt_odd_rate_satisfies_the_magic_product() {
-        let op = Collision::Trt { tau: 0.8, magic: 3.0 / 16.0 };
+        let op = Collision::Trt {
+            tau: 0.8,
+            magic: 3.0 / 16.0,
+        };
         let (wp, wm) = op.two_rates().expect("TRT has two rates");
         let lambda = (1.0 / wp - 0.5) * (1.0 / wm - 0.5);
         assert!((lambda - 3.0 / 16.0).abs() < 1e-14);
@@ -149,8 +174,22 @@ mod tests {
     fn unstable_parameters_are_refused() {
         assert!(Collision::Bgk { tau: 0.4 }.check_stable().is_err());
         assert!(Collision::Bgk { tau: 0.5 }.check_stable().is_err());
-        assert!(Collision::Ladd { lambda_shear: -2.1, lambda_bulk: -1.0 }.check_stable().is_err());
-        assert!(Collision::Ladd { lambda_shear: -1.0, lambda_bulk: 0.0 }.check_stable().is_err());
+        assert!(
+            Collision::Ladd {
+                lambda_shear: -2.1,
+                lambda_bulk: -1.0
+            }
+            .check_stable()
+            .is_err()
+        );
+        assert!(
+            Collision::Ladd {
+                lambda_shear: -1.0,
+                lambda_bulk: 0.0
+            }
+            .check_stable()
+            .is_err()
+        );
         assert!(Collision::Bgk { tau: 0.51 }.check_stable().is_ok());
     }
 }

@@ -8,10 +8,20 @@
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Shape {
     /// Solid where (p - point) . normal < 0; `normal` is a unit vector pointing into the fluid.
-    HalfSpace { point: [f64; 3], normal: [f64; 3] },
-    Sphere { center: [f64; 3], radius: f64 },
+    HalfSpace {
+        point: [f64; 3],
+        normal: [f64; 3],
+    },
+    Sphere {
+        center: [f64; 3],
+        radius: f64,
+    },
     /// Infinite cylinder around the line through `point` along the unit vector `axis`.
-    Cylinder { point: [f64; 3], axis: [f64; 3], radius: f64 },
+    Cylinder {
+        point: [f64; 3],
+        axis: [f64; 3],
+        radius: f64,
+    },
 }
 
 fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
@@ -40,7 +50,9 @@ fn ray_quadric(d0: [f64; 3], e: [f64; 3], r: f64) -> Option<f64> {
         return None;
     }
     let s = disc.sqrt();
-    [(-b - s) / (2.0 * a), (-b + s) / (2.0 * a)].into_iter().find(|t| (0.0..=1.0).contains(t))
+    [(-b - s) / (2.0 * a), (-b + s) / (2.0 * a)]
+        .into_iter()
+        .find(|t| (0.0..=1.0).contains(t))
 }
 
 impl Shape {
@@ -53,7 +65,11 @@ impl Shape {
                 let d = sub(p, center);
                 dot(d, d) < radius * radius
             }
-            Shape::Cylinder { point, axis, radius } => {
+            Shape::Cylinder {
+                point,
+                axis,
+                radius,
+            } => {
                 let d = reject(sub(p, point), axis);
                 dot(d, d) < radius * radius
             }
@@ -71,9 +87,11 @@ impl Shape {
                 if de == 0.0 { None } else { Some(-s0 / de) }
             }
             Shape::Sphere { center, radius } => ray_quadric(sub(from, center), e, radius),
-            Shape::Cylinder { point, axis, radius } => {
-                ray_quadric(reject(sub(from, point), axis), reject(e, axis), radius)
-            }
+            Shape::Cylinder {
+                point,
+                axis,
+                radius,
+            } => ray_quadric(reject(sub(from, point), axis), reject(e, axis), radius),
         }?;
         // A node exactly on the surface counts as fluid: clamp the crossing into (0, 1].
         Some(t.clamp(1e-6, 1.0))
@@ -95,27 +113,45 @@ mod tests {
 
     #[test]
     fn plane_crossing_is_the_fractional_distance() {
-        let s = Shape::HalfSpace { point: [0.0, 1.25, 0.0], normal: [0.0, 1.0, 0.0] };
+        let s = Shape::HalfSpace {
+            point: [0.0, 1.25, 0.0],
+            normal: [0.0, 1.0, 0.0],
+        };
         assert!(s.contains([0.0, 1.0, 0.0]));
         assert!(!s.contains([0.0, 1.5, 0.0]));
-        let t = s.crossing([0.0, 1.5, 0.0], [0.0, 0.5, 0.0]).expect("segment crosses the plane");
+        let t = s
+            .crossing([0.0, 1.5, 0.0], [0.0, 0.5, 0.0])
+            .expect("segment crosses the plane");
         assert!((t - 0.25).abs() < 1e-12);
-        let t = s.crossing([0.0, 1.5, 0.0], [1.0, 0.5, 0.0]).expect("diagonal crosses too");
+        let t = s
+            .crossing([0.0, 1.5, 0.0], [1.0, 0.5, 0.0])
+            .expect("diagonal crosses too");
         assert!((t - 0.25).abs() < 1e-12);
     }
 
     #[test]
     fn sphere_crossing_matches_the_radius() {
-        let s = Shape::Sphere { center: [0.0; 3], radius: 2.3 };
-        let t = s.crossing([3.0, 0.0, 0.0], [2.0, 0.0, 0.0]).expect("crosses");
+        let s = Shape::Sphere {
+            center: [0.0; 3],
+            radius: 2.3,
+        };
+        let t = s
+            .crossing([3.0, 0.0, 0.0], [2.0, 0.0, 0.0])
+            .expect("crosses");
         assert!((t - 0.7).abs() < 1e-12);
     }
 
     #[test]
     fn cylinder_ignores_the_axial_component() {
-        let s = Shape::Cylinder { point: [0.0; 3], axis: [0.0, 0.0, 1.0], radius: 1.5 };
+        let s = Shape::Cylinder {
+            point: [0.0; 3],
+            axis: [0.0, 0.0, 1.0],
+            radius: 1.5,
+        };
         assert!(s.contains([1.0, 1.0, 100.0]));
-        let t = s.crossing([2.0, 0.0, 5.0], [1.0, 0.0, 6.0]).expect("crosses");
+        let t = s
+            .crossing([2.0, 0.0, 5.0], [1.0, 0.0, 6.0])
+            .expect("crosses");
         assert!((t - 0.5).abs() < 1e-12);
     }
 }

@@ -26,7 +26,12 @@ impl Layout {
     pub fn new(size: [usize; 3], periodic: [bool; 3], wall_velocity: [[[f64; 3]; 2]; 3]) -> Self {
         let pad = |a: usize| if periodic[a] { 0 } else { 2 };
         let grid = Grid::new(size[0] + pad(0), size[1] + pad(1), size[2] + pad(2));
-        Self { grid, size, periodic, wall_velocity }
+        Self {
+            grid,
+            size,
+            periodic,
+            wall_velocity,
+        }
     }
 
     fn pad(&self, a: usize) -> usize {
@@ -41,7 +46,11 @@ impl Layout {
 
     /// Lattice cell of box cell (i, j, k) of the scene.
     pub fn cell_of(&self, ijk: [usize; 3]) -> usize {
-        self.grid.index(ijk[0] + self.pad(0), ijk[1] + self.pad(1), ijk[2] + self.pad(2))
+        self.grid.index(
+            ijk[0] + self.pad(0),
+            ijk[1] + self.pad(1),
+            ijk[2] + self.pad(2),
+        )
     }
 
     /// Which face wall a lattice cell belongs to, if any: (axis, 0 for low or 1 for high).
@@ -90,9 +99,13 @@ pub fn build_static_walls(layout: &Layout, shapes: &[Shape]) -> StaticWalls {
     let n = grid.cells();
     let inside = |cell: usize| -> Option<usize> {
         let p = layout.position(cell);
-        shapes.iter().position(|s| s.contains(layout.nearest_image(p, s.anchor())))
+        shapes
+            .iter()
+            .position(|s| s.contains(layout.nearest_image(p, s.anchor())))
     };
-    let solid: Vec<bool> = (0..n).map(|c| layout.face_of(c).is_some() || inside(c).is_some()).collect();
+    let solid: Vec<bool> = (0..n)
+        .map(|c| layout.face_of(c).is_some() || inside(c).is_some())
+        .collect();
     let mut links = Vec::new();
     let mut owner = Vec::new();
     for cell in 0..n {
@@ -107,12 +120,22 @@ pub fn build_static_walls(layout: &Layout, shapes: &[Shape]) -> StaticWalls {
             let up = grid.offset(cell, [-c[0], -c[1], -c[2]]);
             let upstream = if solid[up] { NO_UPSTREAM } else { up as u32 };
             let (q, velocity, who) = match layout.face_of(target) {
-                Some((axis, side)) if inside(target).is_none() => (0.5, layout.wall_velocity[axis][side], None),
+                Some((axis, side)) if inside(target).is_none() => {
+                    (0.5, layout.wall_velocity[axis][side], None)
+                }
                 _ => {
                     let k = inside(target).expect("a solid non-face cell lies in an obstacle");
                     let from = layout.nearest_image(layout.position(cell), shapes[k].anchor());
-                    let to = [from[0] + c[0] as f64, from[1] + c[1] as f64, from[2] + c[2] as f64];
-                    (shapes[k].crossing(from, to).unwrap_or(0.5), [0.0; 3], Some(k))
+                    let to = [
+                        from[0] + c[0] as f64,
+                        from[1] + c[1] as f64,
+                        from[2] + c[2] as f64,
+                    ];
+                    (
+                        shapes[k].crossing(from, to).unwrap_or(0.5),
+                        [0.0; 3],
+                        Some(k),
+                    )
                 }
             };
             links.push(Link {
@@ -127,7 +150,11 @@ pub fn build_static_walls(layout: &Layout, shapes: &[Shape]) -> StaticWalls {
         }
     }
     debug_assert!(links.iter().all(|l| (l.dir as usize) < Q));
-    StaticWalls { solid, links, owner }
+    StaticWalls {
+        solid,
+        links,
+        owner,
+    }
 }
 
 #[cfg(test)]

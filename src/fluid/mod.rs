@@ -53,7 +53,11 @@ impl Grid {
     pub fn offset(&self, cell: usize, d: [i32; 3]) -> usize {
         let [x, y, z] = self.coords(cell);
         let w = |v: usize, dv: i32, n: usize| (v as i64 + dv as i64).rem_euclid(n as i64) as usize;
-        self.index(w(x, d[0], self.nx), w(y, d[1], self.ny), w(z, d[2], self.nz))
+        self.index(
+            w(x, d[0], self.nx),
+            w(y, d[1], self.ny),
+            w(z, d[2], self.nz),
+        )
     }
 
     /// Bytes of population storage for two copies (the ping-pong pair) at `bytes_per_value`.
@@ -126,13 +130,21 @@ pub enum FluidError {
         "the grid of {cells} cells needs {needed} bytes of population storage but {available} bytes are available; \
          reduce [domain] size or use a backend with more memory"
     )]
-    OutOfMemory { cells: usize, needed: u64, available: u64 },
+    OutOfMemory {
+        cells: usize,
+        needed: u64,
+        available: u64,
+    },
     /// A link refers to a cell or direction outside the lattice.
     #[error("link {index} is invalid: {reason}")]
     BadLink { index: usize, reason: String },
     /// A buffer handed to the backend has the wrong length.
     #[error("{what} has {got} entries, the lattice needs {want}")]
-    BadLength { what: &'static str, got: usize, want: usize },
+    BadLength {
+        what: &'static str,
+        got: usize,
+        want: usize,
+    },
     /// No GPU adapter could be used.
     #[error("{0}")]
     NoAdapter(String),

@@ -16,46 +16,69 @@ use crate::fluid::{FluidError, Grid, Link, LinkForce, NO_UPSTREAM};
 use crate::lattice::{C, OPPOSITE, Q, W};
 use rayon::prelude::*;
 
-pub fn bounce_back_links<T: Real>(grid: &Grid, links: &[Link], g: &mut [T], forces: &mut [LinkForce], rho0: T) {
+pub fn bounce_back_links<T: Real>(
+    grid: &Grid,
+    links: &[Link],
+    g: &mut [T],
+    forces: &mut [LinkForce],
+    rho0: T,
+) {
     let n = grid.cells();
     assert_eq!(forces.len(), links.len(), "one force slot per link");
     let ptr = SharedMut(g.as_mut_ptr());
-    links.par_iter().zip(forces.par_iter_mut()).for_each(|(link, force)| {
-        let ptr = ptr;
-        // SAFETY: links read only fluid cells and write only slot k of their own solid target, and
-        // no two links share a (target, k) pair (x_f = target - c_i is unique), so reads and
-        // writes never alias.
-        let read = |i: usize, cell: u32| unsafe { *ptr.0.add(i * n + cell as usize) };
-        let c = link.cell;
-        let i = link.dir as usize;
-        let k = OPPOSITE[i];
-        let mut drho = T::zero();
-        for d in 0..Q {
-            drho = drho + read(d, c);
-        }
-        let rho = rho0 + drho;
-        let ci = C[i];
-        let cu = T::of(ci[0] as f64) * T::of(link.wall_velocity[0] as f64)
-            + T::of(ci[1] as f64) * T::of(link.wall_velocity[1] as f64)
-            + T::of(ci[2] as f64) * T::of(link.wall_velocity[2] as f64);
-        let w = T::of(W[i]);
-        let q = T::of(link.q as f64);
-        let half = T::of(0.5);
-        let two = T::of(2.0);
-        let gi = read(i, c);
-        let reflected = if q < half {
-            let upstream = if link.upstream == NONE_UPSTREAM { gi } else { read(i, link.upstream) };
-            let q_eff = if link.upstream == NONE_UPSTREAM { half } else { q };
-            two * q_eff * gi + (T::one() - two * q_eff) * upstream - T::of(6.0) * w * rho * cu
-        } else {
-            let gk = read(k, c);
-            gi / (two * q) + (two * q - T::one()) / (two * q) * gk - T::of(3.0) * w * rho * cu / q
-        };
-        // SAFETY: see above; the target slot is owned by this link alone.
-        unsafe { *ptr.0.add(k * n + link.target as usize) = reflected };
-        let m = (gi + reflected - two * w * drho).as_f64();
-        *force = [(m * ci[0] as f64) as f32, (m * ci[1] as f64) as f32, (m * ci[2] as f64) as f32, 0.0];
-    });
+    links
+        .par_iter()
+        .zip(forces.par_iter_mut())
+        .for_each(|(link, force)| {
+            let ptr = ptr;
+            // SAFETY: links read only fluid cells and write only slot k of their own solid target, and
+            // no two links share a (target, k) pair (x_f = target - c_i is unique), so reads and
+            // writes never alias.
+            let read = |i: usize, cell: u32| unsafe { *ptr.0.add(i * n + cell as usize) };
+            let c = link.cell;
+            let i = link.dir as usize;
+            let k = OPPOSITE[i];
+            let mut drho = T::zero();
+            for d in 0..Q {
+                drho = drho + read(d, c);
+            }
+            let rho = rho0 + drho;
+            let ci = C[i];
+            let cu = T::of(ci[0] as f64) * T::of(link.wall_velocity[0] as f64)
+                + T::of(ci[1] as f64) * T::of(link.wall_velocity[1] as f64)
+                + T::of(ci[2] as f64) * T::of(link.wall_velocity[2] as f64);
+            let w = T::of(W[i]);
+            let q = T::of(link.q as f64);
+            let half = T::of(0.5);
+            let two = T::of(2.0);
+            let gi = read(i, c);
+            let reflected = if q < half {
+                let upstream = if link.upstream == NONE_UPSTREAM {
+                    gi
+                } else {
+                    read(i, link.upstream)
+                };
+                let q_eff = if link.upstream == NONE_UPSTREAM {
+                    half
+                } else {
+                    q
+                };
+                two * q_eff * gi + (T::one() - two * q_eff) * upstream - T::of(6.0) * w * rho * cu
+            } else {
+                let gk = read(k, c);
+                gi / (two * q) + (two * q - T::one()) / (two * q) * gk
+                    - T::of(3.0) * w * rho * cu / q
+            };
+            // SAFETY: see above; the target slot is owned by this link alone.
+            unsafe { *ptr.0.add(k * n + link.target as usize) = reflected };
+            let m = (gi + reflected - two * w * drho).as_f64();
+            *force = [
+                (m * ci[0] as f64) as f32,
+                (m * ci[1] as f64) as f32,
+                (m * ci[2] as f64) as f32,
+                0.0,
+            ];
+        });
 }
 
 const NONE_UPSTREAM: u32 = NO_UPSTREAM;
@@ -67,7 +90,10 @@ pub fn validate(grid: &Grid, solid: &[bool], links: &[Link]) -> Result<(), Fluid
     let bad = |index: usize, reason: String| Err(FluidError::BadLink { index, reason });
     for (index, l) in links.iter().enumerate() {
         if l.cell as usize >= n || (l.dir as usize) == 0 || l.dir as usize >= Q {
-            return bad(index, format!("cell {} or direction {} out of range", l.cell, l.dir));
+            return bad(
+                index,
+                format!("cell {} or direction {} out of range", l.cell, l.dir),
+            );
         }
         if solid[l.cell as usize] {
             return bad(index, format!("cell {} is solid", l.cell));
@@ -75,12 +101,18 @@ pub fn validate(grid: &Grid, solid: &[bool], links: &[Link]) -> Result<(), Fluid
         let c = C[l.dir as usize];
         let target = grid.offset(l.cell as usize, c);
         if l.target as usize != target || !solid[target] {
-            return bad(index, format!("target {} should be the solid cell {target}", l.target));
+            return bad(
+                index,
+                format!("target {} should be the solid cell {target}", l.target),
+            );
         }
         if l.upstream != NO_UPSTREAM {
             let up = grid.offset(l.cell as usize, [-c[0], -c[1], -c[2]]);
             if l.upstream as usize != up || solid[up] {
-                return bad(index, format!("upstream {} should be the fluid cell {up}", l.upstream));
+                return bad(
+                    index,
+                    format!("upstream {} should be the fluid cell {up}", l.upstream),
+                );
             }
         }
         if !(l.q > 0.0 && l.q <= 1.0) {

@@ -42,12 +42,14 @@ fn dot_c<T: Real>(i: usize, v: [T; 3]) -> T {
 #[inline(always)]
 pub fn collide<T: Real>(g: &mut [T; Q], relax: &Relaxation, rho0: T, force: [T; 3]) {
     match *relax {
-        Relaxation::TwoRate { omega_plus, omega_minus } => {
-            collide_two_rate(g, T::of(omega_plus), T::of(omega_minus), rho0, force)
-        }
-        Relaxation::Ladd { lambda_shear, lambda_bulk } => {
-            collide_ladd(g, T::of(lambda_shear), T::of(lambda_bulk), rho0, force)
-        }
+        Relaxation::TwoRate {
+            omega_plus,
+            omega_minus,
+        } => collide_two_rate(g, T::of(omega_plus), T::of(omega_minus), rho0, force),
+        Relaxation::Ladd {
+            lambda_shear,
+            lambda_bulk,
+        } => collide_ladd(g, T::of(lambda_shear), T::of(lambda_bulk), rho0, force),
     }
 }
 
@@ -128,7 +130,14 @@ pub fn collide_ladd<T: Real>(g: &mut [T; Q], ls: T, lb: T, rho0: T, force: [T; 3
         (j[1] + half * force[1]) / rho,
         (j[2] + half * force[2]) / rho,
     ];
-    let uu = [u[0] * u[0], u[1] * u[1], u[2] * u[2], u[0] * u[1], u[0] * u[2], u[1] * u[2]];
+    let uu = [
+        u[0] * u[0],
+        u[1] * u[1],
+        u[2] * u[2],
+        u[0] * u[1],
+        u[0] * u[2],
+        u[1] * u[2],
+    ];
     let uf = [
         T::of(2.0) * u[0] * force[0],
         T::of(2.0) * u[1] * force[1],
@@ -152,8 +161,16 @@ pub fn collide_ladd<T: Real>(g: &mut [T; Q], ls: T, lb: T, rho0: T, force: [T; 3
     // Post-collision second moment minus rho c_s^2 I.
     let mut post = [T::zero(); 6];
     for k in 0..6 {
-        let (iso_n, iso_f) = if k < 3 { (tr * third, tr_f * third) } else { (T::zero(), T::zero()) };
-        post[k] = rho * uu[k] + shear * (neq[k] - iso_n) + bulk * iso_n + shear_f * (uf[k] - iso_f) + bulk_f * iso_f;
+        let (iso_n, iso_f) = if k < 3 {
+            (tr * third, tr_f * third)
+        } else {
+            (T::zero(), T::zero())
+        };
+        post[k] = rho * uu[k]
+            + shear * (neq[k] - iso_n)
+            + bulk * iso_n
+            + shear_f * (uf[k] - iso_f)
+            + bulk_f * iso_f;
     }
     let post_tr = post[0] + post[1] + post[2];
     let js = [j[0] + force[0], j[1] + force[1], j[2] + force[2]];
@@ -163,7 +180,8 @@ pub fn collide_ladd<T: Real>(g: &mut [T; Q], ls: T, lb: T, rho0: T, force: [T; 3
         let pcc = post[0] * cf(0) * cf(0)
             + post[1] * cf(1) * cf(1)
             + post[2] * cf(2) * cf(2)
-            + T::of(2.0) * (post[3] * cf(0) * cf(1) + post[4] * cf(0) * cf(2) + post[5] * cf(1) * cf(2));
+            + T::of(2.0)
+                * (post[3] * cf(0) * cf(1) + post[4] * cf(0) * cf(2) + post[5] * cf(1) * cf(2));
         let cj = dot_c(i, js);
         g[i] = T::of(W[i]) * (drho + T::of(3.0) * cj + T::of(4.5) * pcc - T::of(1.5) * post_tr);
     }
@@ -177,7 +195,9 @@ mod tests {
         let mut s = seed;
         let mut g = [0.0; Q];
         for (i, v) in g.iter_mut().enumerate() {
-            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             let r = ((s >> 11) as f64) / ((1u64 << 53) as f64) - 0.5;
             *v = W[i] * (0.02 * r);
         }
@@ -186,9 +206,18 @@ mod tests {
 
     fn rel_ops() -> Vec<Relaxation> {
         vec![
-            Relaxation::TwoRate { omega_plus: 1.3, omega_minus: 1.3 },
-            Relaxation::TwoRate { omega_plus: 0.7, omega_minus: 1.6 },
-            Relaxation::Ladd { lambda_shear: -1.2, lambda_bulk: -0.8 },
+            Relaxation::TwoRate {
+                omega_plus: 1.3,
+                omega_minus: 1.3,
+            },
+            Relaxation::TwoRate {
+                omega_plus: 0.7,
+                omega_minus: 1.6,
+            },
+            Relaxation::Ladd {
+                lambda_shear: -1.2,
+                lambda_bulk: -0.8,
+            },
         ]
     }
 
@@ -226,7 +255,12 @@ mod tests {
             for i in 0..Q {
                 // The quadratic equilibrium lies in the span the Ladd operator rebuilds from (rho, j,
                 // Pi), so all three must reproduce it to round-off.
-                assert!((h[i] - g[i]).abs() < 1e-16, "{op:?}: direction {i} {} vs {}", h[i], g[i]);
+                assert!(
+                    (h[i] - g[i]).abs() < 1e-16,
+                    "{op:?}: direction {i} {} vs {}",
+                    h[i],
+                    g[i]
+                );
             }
         }
     }
@@ -238,10 +272,31 @@ mod tests {
             let mut a = random_state(seed);
             let mut b = a;
             let f = [2e-5, 0.0, -1e-5];
-            collide(&mut a, &Relaxation::Ladd { lambda_shear: -1.0, lambda_bulk: -1.0 }, 1.0, f);
-            collide(&mut b, &Relaxation::TwoRate { omega_plus: 1.0, omega_minus: 1.0 }, 1.0, f);
+            collide(
+                &mut a,
+                &Relaxation::Ladd {
+                    lambda_shear: -1.0,
+                    lambda_bulk: -1.0,
+                },
+                1.0,
+                f,
+            );
+            collide(
+                &mut b,
+                &Relaxation::TwoRate {
+                    omega_plus: 1.0,
+                    omega_minus: 1.0,
+                },
+                1.0,
+                f,
+            );
             for i in 0..Q {
-                assert!((a[i] - b[i]).abs() < 1e-15, "direction {i}: {} vs {}", a[i], b[i]);
+                assert!(
+                    (a[i] - b[i]).abs() < 1e-15,
+                    "direction {i}: {} vs {}",
+                    a[i],
+                    b[i]
+                );
             }
         }
     }

@@ -9,9 +9,9 @@ pub mod collide;
 pub mod stream_collide;
 pub mod update_fields;
 
+use super::Relaxation;
 use super::{Fields, FluidError, FluidSetup, FluidSolver, Grid, Link, LinkForce};
 use crate::lattice::{Q, W};
-use super::Relaxation;
 
 /// The floating-point types the CPU backend runs in.
 pub trait Real: num_traits::Float + Send + Sync + Default + std::fmt::Debug + 'static {
@@ -64,7 +64,11 @@ impl<T: Real> CpuFluid<T> {
     pub fn new(setup: FluidSetup) -> Result<Self, FluidError> {
         let n = setup.grid.cells();
         if setup.solid.len() != n {
-            return Err(FluidError::BadLength { what: "solid mask", got: setup.solid.len(), want: n });
+            return Err(FluidError::BadLength {
+                what: "solid mask",
+                got: setup.solid.len(),
+                want: n,
+            });
         }
         Ok(Self {
             grid: setup.grid,
@@ -80,7 +84,11 @@ impl<T: Real> CpuFluid<T> {
     }
 
     /// Sets every fluid cell to the equilibrium of the given density and velocity fields.
-    pub fn set_equilibrium(&mut self, density: impl Fn(usize) -> f64, velocity: impl Fn(usize) -> [f64; 3]) {
+    pub fn set_equilibrium(
+        &mut self,
+        density: impl Fn(usize) -> f64,
+        velocity: impl Fn(usize) -> [f64; 3],
+    ) {
         let n = self.grid.cells();
         for c in 0..n {
             if self.solid[c] {
@@ -105,7 +113,10 @@ impl<T: Real> CpuFluid<T> {
         let fluid = self.solid.iter().filter(|s| !**s).count() as f64;
         let mut dev = 0.0;
         for i in 0..Q {
-            dev += (0..n).filter(|&c| !self.solid[c]).map(|c| self.current[i * n + c].as_f64()).sum::<f64>();
+            dev += (0..n)
+                .filter(|&c| !self.solid[c])
+                .map(|c| self.current[i * n + c].as_f64())
+                .sum::<f64>();
         }
         fluid * self.rho0 + dev
     }
@@ -113,7 +124,11 @@ impl<T: Real> CpuFluid<T> {
 
 impl<T: Real> FluidSolver for CpuFluid<T> {
     fn describe(&self) -> String {
-        format!("cpu ({}, {} threads)", T::NAME, rayon::current_num_threads())
+        format!(
+            "cpu ({}, {} threads)",
+            T::NAME,
+            rayon::current_num_threads()
+        )
     }
 
     fn grid(&self) -> Grid {
@@ -154,12 +169,22 @@ impl<T: Real> FluidSolver for CpuFluid<T> {
 
     fn link_forces(&mut self, out: &mut Vec<[f64; 3]>) -> Result<(), FluidError> {
         out.clear();
-        out.extend(self.forces.iter().map(|f| [f[0] as f64, f[1] as f64, f[2] as f64]));
+        out.extend(
+            self.forces
+                .iter()
+                .map(|f| [f[0] as f64, f[1] as f64, f[2] as f64]),
+        );
         Ok(())
     }
 
     fn fields(&mut self) -> Result<Fields, FluidError> {
-        Ok(update_fields::update_fields(&self.grid, &self.solid, &self.current, self.rho0, self.body_force))
+        Ok(update_fields::update_fields(
+            &self.grid,
+            &self.solid,
+            &self.current,
+            self.rho0,
+            self.body_force,
+        ))
     }
 
     fn populations(&mut self) -> Result<Vec<f64>, FluidError> {
@@ -168,7 +193,11 @@ impl<T: Real> FluidSolver for CpuFluid<T> {
 
     fn set_populations(&mut self, g: &[f64]) -> Result<(), FluidError> {
         if g.len() != self.current.len() {
-            return Err(FluidError::BadLength { what: "populations", got: g.len(), want: self.current.len() });
+            return Err(FluidError::BadLength {
+                what: "populations",
+                got: g.len(),
+                want: self.current.len(),
+            });
         }
         for (d, s) in self.current.iter_mut().zip(g) {
             *d = T::of(*s);

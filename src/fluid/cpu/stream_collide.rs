@@ -21,8 +21,16 @@ pub fn stream_collide<T: Real>(
 ) {
     let (nx, ny, nz) = (grid.nx, grid.ny, grid.nz);
     let n = grid.cells();
-    assert_eq!(src.len(), Q * n, "source lattice should hold 19 populations per cell");
-    assert_eq!(dst.len(), Q * n, "destination lattice should hold 19 populations per cell");
+    assert_eq!(
+        src.len(),
+        Q * n,
+        "source lattice should hold 19 populations per cell"
+    );
+    assert_eq!(
+        dst.len(),
+        Q * n,
+        "destination lattice should hold 19 populations per cell"
+    );
     let out = SharedMut(dst.as_mut_ptr());
     (0..ny * nz).into_par_iter().for_each(|row| {
         let out = out;
@@ -44,8 +52,20 @@ pub fn stream_collide<T: Real>(
             }
             for i in 0..Q {
                 let sx = match C[i][0] {
-                    1 => if x == 0 { nx - 1 } else { x - 1 },
-                    -1 => if x + 1 == nx { 0 } else { x + 1 },
+                    1 => {
+                        if x == 0 {
+                            nx - 1
+                        } else {
+                            x - 1
+                        }
+                    }
+                    -1 => {
+                        if x + 1 == nx {
+                            0
+                        } else {
+                            x + 1
+                        }
+                    }
                     _ => x,
                 };
                 g[i] = src[i * n + src_row[i] + sx];

@@ -9,7 +9,13 @@ use crate::fluid::{Fields, Grid};
 use crate::lattice::Q;
 use rayon::prelude::*;
 
-pub fn update_fields<T: Real>(grid: &Grid, solid: &[bool], g: &[T], rho0: f64, force: [f64; 3]) -> Fields {
+pub fn update_fields<T: Real>(
+    grid: &Grid,
+    solid: &[bool],
+    g: &[T],
+    rho0: f64,
+    force: [f64; 3],
+) -> Fields {
     let n = grid.cells();
     let (density, velocity): (Vec<f64>, Vec<[f64; 3]>) = (0..n)
         .into_par_iter()

@@ -4,5 +4,7 @@ use super::FluidError;
 
 /// The error every request for the GPU backend gets until it is built.
 pub fn unavailable() -> FluidError {
-    FluidError::NoAdapter("the GPU backend is not built yet in this version; use --backend cpu".into())
+    FluidError::NoAdapter(
+        "the GPU backend is not built yet in this version; use --backend cpu".into(),
+    )
 }

@@ -1,0 +1,286 @@
+//! Scene files: the TOML a user writes, exactly as written, with a documented default for every key.
+//!
+//! This module only parses. Checking values and turning them into run parameters is in
+//! [`plan`], so that the config a user writes, the derived parameters and the GPU uniforms stay
+//! three separate types converted in one place. Unknown keys are rejected everywhere.
+
+pub mod plan;
+
+use serde::Deserialize;
+use std::path::{Path, PathBuf};
+
+pub use plan::{Plan, Precision};
+
+/// The scene used when `ciliasim run` is given no file.
+pub const DEFAULT_SCENE: &str = include_str!("../../configs/default.toml");
+
+/// A whole scene file.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scene {
+    /// A short name for output metadata (default: the file stem).
+    #[serde(default)]
+    pub name: Option<String>,
+    pub domain: DomainConfig,
+    #[serde(default)]
+    pub fluid: FluidConfig,
+    /// Moving face walls; faces not listed here are at rest.
+    #[serde(default, rename = "wall")]
+    pub walls: Vec<WallConfig>,
+    /// Fixed obstacles.
+    #[serde(default, rename = "obstacle")]
+    pub obstacles: Vec<ObstacleConfig>,
+    #[serde(default)]
+    pub run: RunConfig,
+    #[serde(default)]
+    pub output: OutputConfig,
+}
+
+/// `[domain]`: the box, in lattice units.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DomainConfig {
+    /// Cells along x, y (wall-normal) and z.
+    pub size: [i64; 3],
+    /// Periodic axes, any of "x", "y", "z" (default x and z). The faces of every other axis are
+    /// no-slip walls placed half-way between the last node and the solid layer.
+    #[serde(default = "default_periodic")]
+    pub periodic: Vec<String>,
+}
+
+fn default_periodic() -> Vec<String> {
+    vec!["x".into(), "z".into()]
+}
+
+/// `[fluid]`: the lattice Boltzmann fluid.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FluidConfig {
+    /// Rest density rho_0 (default 1).
+    #[serde(default = "one")]
+    pub density: f64,
+    /// Kinematic viscosity nu (default 1/6, i.e. tau = 1). Give this or `tau`, not both.
+    #[serde(default)]
+    pub viscosity: Option<f64>,
+    /// Relaxation time tau of the shear modes.
+    #[serde(default)]
+    pub tau: Option<f64>,
+    /// "bgk", "trt" or "ladd" (default "ladd", the thesis's operator).
+    #[serde(default = "default_collision")]
+    pub collision: String,
+    /// TRT magic parameter (default 3/16).
+    #[serde(default = "default_magic")]
+    pub trt_magic: f64,
+    /// Ladd bulk eigenvalue lambda_v in (-2, 0) (default -1: bulk modes relaxed fully).
+    #[serde(default = "minus_one")]
+    pub bulk_eigenvalue: f64,
+    /// "f32" or "f64" (default "f64" on the CPU backend; the GPU backend computes in f32 and refuses f64).
+    #[serde(default)]
+    pub precision: Option<String>,
+    /// Uniform body force density (default zero), lattice units.
+    #[serde(default)]
+    pub body_force: [f64; 3],
+    /// Angular frequency of an oscillating body force F cos(omega t) (default 0: steady force).
+    #[serde(default)]
+    pub body_force_omega: f64,
+    /// Initial uniform velocity (default zero).
+    #[serde(default)]
+    pub initial_velocity: [f64; 3],
+}
+
+impl Default for FluidConfig {
+    fn default() -> Self {
+        toml::from_str("").expect("an empty [fluid] table should take every default")
+    }
+}
+
+fn one() -> f64 {
+    1.0
+}
+fn minus_one() -> f64 {
+    -1.0
+}
+fn default_collision() -> String {
+    "ladd".into()
+}
+fn default_magic() -> f64 {
+    3.0 / 16.0
+}
+
+/// `[[wall]]`: a face wall moving tangentially (Couette flow, sheared boxes).
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WallConfig {
+    /// "x-", "x+", "y-", "y+", "z-" or "z+"; the axis must not be periodic.
+    pub face: String,
+    /// Wall velocity, lattice units; the component normal to the face must be zero.
+    pub velocity: [f64; 3],
+}
+
+/// `[[obstacle]]`: a fixed solid with an analytic surface, resolved by interpolated bounce-back.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields, tag = "kind", rename_all = "lowercase")]
+pub enum ObstacleConfig {
+    /// Sphere of `radius` around `center`.
+    Sphere { center: [f64; 3], radius: f64 },
+    /// Infinite cylinder of `radius` around the line through `center` along `axis`.
+    Cylinder {
+        center: [f64; 3],
+        axis: [f64; 3],
+        radius: f64,
+    },
+    /// Half-space behind the plane through `point` with unit `normal` pointing into the fluid.
+    Plane { point: [f64; 3], normal: [f64; 3] },
+}
+
+/// `[run]`: how long and where.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunConfig {
+    /// Number of LB steps (default 1000).
+    #[serde(default = "default_steps")]
+    pub steps: i64,
+    /// "cpu", "gpu" or "auto" (default "auto").
+    #[serde(default = "default_backend")]
+    pub backend: String,
+    /// Largest fluid speed tolerated before the run is stopped as unstable (default 0.35, about
+    /// 0.6 c_s: past it the LB equilibrium is no longer a valid expansion).
+    #[serde(default = "default_max_speed")]
+    pub max_speed: f64,
+    /// Steps between stability checks (default 100; diagnostics steps are always checked).
+    #[serde(default = "default_guard")]
+    pub check_every: i64,
+}
+
+impl Default for RunConfig {
+    fn default() -> Self {
+        toml::from_str("").expect("an empty [run] table should take every default")
+    }
+}
+
+fn default_steps() -> i64 {
+    1000
+}
+fn default_backend() -> String {
+    "auto".into()
+}
+fn default_max_speed() -> f64 {
+    0.35
+}
+fn default_guard() -> i64 {
+    100
+}
+
+/// `[output]`: what to record and how often.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OutputConfig {
+    /// HDF5 file (default "<scene name>.h5" in the working directory); an XDMF sidecar with the
+    /// same stem is written next to it when fields are recorded.
+    #[serde(default)]
+    pub file: Option<PathBuf>,
+    /// Steps between diagnostics rows (mass, momentum, max |u|); 0 records none (default 100).
+    #[serde(default = "default_every")]
+    pub every: i64,
+    /// Steps between density and velocity snapshots; 0 records none (default 0). The last step
+    /// is always written when this is not 0.
+    #[serde(default)]
+    pub fields_every: i64,
+}
+
+impl Default for OutputConfig {
+    fn default() -> Self {
+        toml::from_str("").expect("an empty [output] table should take every default")
+    }
+}
+
+fn default_every() -> i64 {
+    100
+}
+
+/// Everything that can be wrong with a scene file.
+#[derive(Debug, thiserror::Error)]
+pub enum SceneError {
+    /// The file could not be read.
+    #[error("cannot read scene file {file}: {source}")]
+    Read {
+        file: String,
+        source: std::io::Error,
+    },
+    /// The TOML is malformed, has an unknown key or a value of the wrong type.
+    #[error("scene file {file}: {message}")]
+    Parse { file: String, message: String },
+    /// A value is out of its allowed range.
+    #[error("scene file {file}: key `{key}` = {value} is not allowed: {allowed}")]
+    Invalid {
+        file: String,
+        key: String,
+        value: String,
+        allowed: String,
+    },
+    /// The domain needs more memory than this machine or device has.
+    #[error(
+        "scene file {file}: the domain of {cells} cells needs about {needed_mib} MiB but only {available_mib} MiB are available; \
+         reduce [domain] size"
+    )]
+    TooLarge {
+        file: String,
+        cells: usize,
+        needed_mib: u64,
+        available_mib: u64,
+    },
+}
+
+/// A scene as read, with the text it came from (stored in the output) and where it came from.
+#[derive(Clone, Debug)]
+pub struct SceneSource {
+    pub scene: Scene,
+    pub text: String,
+    /// The file name for messages ("<default scene>" for the embedded one).
+    pub origin: String,
+}
+
+impl SceneSource {
+    /// Parses scene text; `origin` names it in error messages.
+    pub fn parse(text: &str, origin: &str) -> Result<Self, SceneError> {
+        let scene: Scene = toml::from_str(text).map_err(|e| SceneError::Parse {
+            file: origin.into(),
+            message: e.to_string(),
+        })?;
+        Ok(Self {
+            scene,
+            text: text.into(),
+            origin: origin.into(),
+        })
+    }
+
+    pub fn read(path: &Path) -> Result<Self, SceneError> {
+        let origin = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| SceneError::Read {
+            file: origin.clone(),
+            source,
+        })?;
+        Self::parse(&text, &origin)
+    }
+
+    /// The embedded default scene.
+    pub fn default_scene() -> Self {
+        Self::parse(DEFAULT_SCENE, "<default scene>")
+            .expect("the embedded default scene should parse")
+    }
+
+    /// The scene's name: `name` if given, else the file stem.
+    pub fn name(&self) -> String {
+        self.scene.name.clone().unwrap_or_else(|| {
+            Path::new(&self.origin)
+                .file_stem()
+                .map(|s| {
+                    s.to_string_lossy()
+                        .trim_start_matches('<')
+                        .trim_end_matches('>')
+                        .replace(' ', "_")
+                })
+                .unwrap_or_else(|| "scene".into())
+        })
+    }
+}

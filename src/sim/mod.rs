@@ -1,0 +1,215 @@
+//! The stepper, assembled from a scene: only the stages a scene calls for are built and run.
+//!
+//! A fluid-only scene with fixed walls builds its links once, hands them to the backend and never
+//! synchronises with it inside the time loop, except at the diagnostics and stability-check
+//! cadence the scene asks for. This module owns no numerics of its own: the fluid is a
+//! [`FluidSolver`], output is the caller's.
+
+use crate::fluid::cpu::CpuFluid;
+use crate::fluid::links::build_static_walls;
+use crate::fluid::{Fields, FluidError, FluidSetup, FluidSolver};
+use crate::scene::Plan;
+use crate::scene::plan::{BackendChoice, Precision};
+
+/// A stage of the time step; [`Simulation::stages`] lists the ones a scene runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Stage {
+    /// Interpolated bounce-back on the fixed links and the fused stream-and-collide.
+    Fluid,
+    /// Updating a time-dependent body force before each fluid step.
+    OscillatingForce,
+    /// Reading fields back for diagnostics and the stability guard.
+    Diagnostics,
+    /// Reading fields back for snapshots.
+    Snapshots,
+}
+
+/// What a run can fail with.
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    /// The fluid backend failed.
+    #[error(transparent)]
+    Fluid(#[from] FluidError),
+    /// The run became numerically unstable.
+    #[error(
+        "the run became unstable at step {step}: {cause}. Lower the driving (body force, wall speed), raise the \
+         viscosity or refine the lattice"
+    )]
+    Unstable { step: u64, cause: String },
+}
+
+/// Whole-domain diagnostics of one step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Diagnostics {
+    pub step: u64,
+    /// Total mass of the fluid cells.
+    pub mass: f64,
+    /// Total momentum of the fluid cells (physical, half-force velocity times density).
+    pub momentum: [f64; 3],
+    /// Largest fluid speed.
+    pub max_speed: f64,
+}
+
+/// One run in progress.
+pub struct Simulation {
+    plan: Plan,
+    fluid: Box<dyn FluidSolver>,
+    solid: Vec<bool>,
+    step: u64,
+}
+
+/// Opens the fluid backend a plan asks for, or the one given on the command line.
+pub fn open_backend(
+    plan: &Plan,
+    choice: BackendChoice,
+) -> Result<Box<dyn FluidSolver>, FluidError> {
+    let walls = build_static_walls(&plan.layout, &plan.shapes);
+    let setup = FluidSetup {
+        grid: plan.layout.grid,
+        solid: walls.solid.clone(),
+        relaxation: plan.collision.into(),
+        rho0: plan.rho0,
+        body_force: plan.body_force_at(0.0),
+    };
+    let mut fluid: Box<dyn FluidSolver> = match choice {
+        BackendChoice::Gpu => return Err(crate::fluid::gpu::unavailable()),
+        BackendChoice::Cpu | BackendChoice::Auto => {
+            match plan.precision.unwrap_or(Precision::F64) {
+                Precision::F64 => Box::new(cpu_with_initial_flow::<f64>(setup, plan)?),
+                Precision::F32 => Box::new(cpu_with_initial_flow::<f32>(setup, plan)?),
+            }
+        }
+    };
+    fluid.set_links(&walls.links)?;
+    Ok(fluid)
+}
+
+fn cpu_with_initial_flow<T: crate::fluid::cpu::Real>(
+    setup: FluidSetup,
+    plan: &Plan,
+) -> Result<CpuFluid<T>, FluidError> {
+    let rho0 = setup.rho0;
+    let mut f = CpuFluid::<T>::new(setup)?;
+    let u = plan.initial_velocity;
+    if u != [0.0; 3] {
+        f.set_equilibrium(|_| rho0, |_| u);
+    }
+    Ok(f)
+}
+
+impl Simulation {
+    pub fn new(plan: Plan, fluid: Box<dyn FluidSolver>) -> Self {
+        let solid = build_static_walls(&plan.layout, &plan.shapes).solid;
+        Self {
+            plan,
+            fluid,
+            solid,
+            step: 0,
+        }
+    }
+
+    pub fn plan(&self) -> &Plan {
+        &self.plan
+    }
+
+    pub fn step_count(&self) -> u64 {
+        self.step
+    }
+
+    pub fn backend_description(&self) -> String {
+        self.fluid.describe()
+    }
+
+    /// The stages this scene runs, in order.
+    pub fn stages(&self) -> Vec<Stage> {
+        let mut s = Vec::new();
+        if self.plan.body_force_omega != 0.0 {
+            s.push(Stage::OscillatingForce);
+        }
+        s.push(Stage::Fluid);
+        s.push(Stage::Diagnostics);
+        if self.plan.fields_every > 0 {
+            s.push(Stage::Snapshots);
+        }
+        s
+    }
+
+    /// Advances one LB step.
+    pub fn step(&mut self) -> Result<(), SimError> {
+        if self.plan.body_force_omega != 0.0 {
+            // The force of step n acts between t = n and n + 1; Guo's scheme evaluates it at mid-step.
+            self.fluid
+                .set_body_force(self.plan.body_force_at(self.step as f64 + 0.5));
+        }
+        self.fluid.step()?;
+        self.step += 1;
+        Ok(())
+    }
+
+    /// Whether this step is due for diagnostics, a stability check, or a snapshot.
+    pub fn due(&self, every: u64) -> bool {
+        every > 0 && self.step % every == 0
+    }
+
+    /// Density and velocity of every cell after the last step.
+    pub fn fields(&mut self) -> Result<Fields, SimError> {
+        Ok(self.fluid.fields()?)
+    }
+
+    /// Computes the diagnostics of the current step and stops the run if it is unstable:
+    /// a non-finite density or velocity, a non-positive density, or a speed above the scene's limit.
+    pub fn diagnostics(&mut self) -> Result<(Diagnostics, Fields), SimError> {
+        let fields = self.fluid.fields()?;
+        let mut mass = 0.0;
+        let mut momentum = [0.0; 3];
+        let mut max_speed: f64 = 0.0;
+        for (c, (rho, u)) in fields.density.iter().zip(&fields.velocity).enumerate() {
+            if self.solid[c] {
+                continue;
+            }
+            if !rho.is_finite() || !u.iter().all(|v| v.is_finite()) {
+                let p = self.plan.layout.position(c);
+                return Err(SimError::Unstable {
+                    step: self.step,
+                    cause: format!(
+                        "density or velocity is not finite at ({:.1}, {:.1}, {:.1})",
+                        p[0], p[1], p[2]
+                    ),
+                });
+            }
+            if *rho <= 0.0 {
+                let p = self.plan.layout.position(c);
+                return Err(SimError::Unstable {
+                    step: self.step,
+                    cause: format!(
+                        "density {rho:.3e} is not positive at ({:.1}, {:.1}, {:.1})",
+                        p[0], p[1], p[2]
+                    ),
+                });
+            }
+            mass += rho;
+            for a in 0..3 {
+                momentum[a] += rho * u[a];
+            }
+            max_speed = max_speed.max((u[0] * u[0] + u[1] * u[1] + u[2] * u[2]).sqrt());
+        }
+        if max_speed > self.plan.max_speed {
+            return Err(SimError::Unstable {
+                step: self.step,
+                cause: format!(
+                    "the fluid speed reached {max_speed:.3}, above run.max_speed = {}",
+                    self.plan.max_speed
+                ),
+            });
+        }
+        Ok((
+            Diagnostics {
+                step: self.step,
+                mass,
+                momentum,
+                max_speed,
+            },
+            fields,
+        ))
+    }
+}

@@ -1,0 +1,143 @@
+//! Bad scene files are refused with an error that names the file, the key, the value and what is
+//! allowed, and never with a panic.
+
+use ciliasim::scene::{Plan, SceneError, SceneSource};
+
+const GOOD: &str = r#"
+[domain]
+size = [8, 6, 4]
+
+[fluid]
+tau = 0.8
+collision = "bgk"
+"#;
+
+fn plan(text: &str) -> Result<Plan, SceneError> {
+    let src = SceneSource::parse(text, "bad.toml")?;
+    Plan::from_scene(&src)
+}
+
+fn message(text: &str) -> String {
+    plan(text)
+        .expect_err("the scene should be refused")
+        .to_string()
+}
+
+#[test]
+fn the_good_scene_and_the_embedded_default_are_accepted() {
+    plan(GOOD).expect("the reference scene is valid");
+    let src = SceneSource::default_scene();
+    let p = Plan::from_scene(&src).expect("the default scene is valid");
+    assert!(p.steps > 0);
+    assert!(
+        p.warnings.is_empty(),
+        "default scene warns: {:?}",
+        p.warnings
+    );
+}
+
+#[test]
+fn an_unknown_key_names_the_key_and_the_file() {
+    let m = message(&GOOD.replace("tau = 0.8", "tau = 0.8\nviscocity = 0.1"));
+    assert!(m.contains("bad.toml"), "{m}");
+    assert!(m.contains("viscocity"), "{m}");
+    assert!(m.contains("viscosity"), "should list the allowed keys: {m}");
+}
+
+#[test]
+fn an_unknown_section_is_refused() {
+    let m = message(&format!("{GOOD}\n[fluidd]\ntau = 1.0\n"));
+    assert!(m.contains("fluidd"), "{m}");
+}
+
+#[test]
+fn a_value_of_the_wrong_type_names_the_key() {
+    let m = message(&GOOD.replace("tau = 0.8", "tau = \"fast\""));
+    assert!(m.contains("bad.toml") && m.contains("tau"), "{m}");
+}
+
+#[test]
+fn tau_below_one_half_is_refused_as_unstable() {
+    let m = message(&GOOD.replace("tau = 0.8", "tau = 0.4"));
+    assert!(
+        m.contains("fluid.tau") && m.contains("0.4") && m.contains("1/2"),
+        "{m}"
+    );
+    let m = message(&GOOD.replace("tau = 0.8", "viscosity = -0.01"));
+    assert!(m.contains("fluid.viscosity") && m.contains("-0.01"), "{m}");
+}
+
+#[test]
+fn a_negative_size_is_refused() {
+    let m = message(&GOOD.replace("[8, 6, 4]", "[8, -6, 4]"));
+    assert!(m.contains("domain.size") && m.contains("-6"), "{m}");
+}
+
+#[test]
+fn an_unknown_operator_lists_the_allowed_ones() {
+    let m = message(&GOOD.replace("\"bgk\"", "\"mrt2\""));
+    assert!(
+        m.contains("fluid.collision") && m.contains("\"ladd\""),
+        "{m}"
+    );
+}
+
+#[test]
+fn a_wall_on_a_periodic_axis_is_refused() {
+    let m = message(&format!(
+        "{GOOD}\n[[wall]]\nface = \"x+\"\nvelocity = [0.0, 0.01, 0.0]\n"
+    ));
+    assert!(m.contains("wall.face") && m.contains("periodic"), "{m}");
+}
+
+#[test]
+fn a_wall_speed_beyond_the_limit_is_refused_and_a_fast_force_warns() {
+    let m = message(&format!(
+        "{GOOD}\n[[wall]]\nface = \"y+\"\nvelocity = [0.5, 0.0, 0.0]\n"
+    ));
+    assert!(m.contains("max_speed"), "{m}");
+    // F H^2 / (8 nu) with H = 6, nu = 0.1: F = 0.05 gives 2.25, far beyond 0.1.
+    let p = plan(&GOOD.replace(
+        "collision = \"bgk\"",
+        "collision = \"bgk\"\nbody_force = [0.05, 0.0, 0.0]",
+    ))
+    .expect("a fast force is warned about, not refused");
+    assert!(
+        p.warnings.iter().any(|w| w.contains("peak speed")),
+        "{:?}",
+        p.warnings
+    );
+}
+
+#[test]
+fn a_domain_larger_than_memory_is_refused_before_allocating() {
+    let m = message(&GOOD.replace("[8, 6, 4]", "[4000, 4000, 4000]"));
+    assert!(m.contains("MiB") && m.contains("cells"), "{m}");
+}
+
+#[test]
+fn f64_on_the_gpu_is_refused() {
+    let m = message(&format!(
+        "{}\n[run]\nbackend = \"gpu\"\n",
+        GOOD.replace(
+            "collision = \"bgk\"",
+            "collision = \"bgk\"\nprecision = \"f64\""
+        )
+    ));
+    assert!(m.contains("fluid.precision"), "{m}");
+}
+
+#[test]
+fn every_shipped_scene_is_valid() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs");
+    let mut n = 0;
+    for entry in std::fs::read_dir(&dir).expect("configs/ exists") {
+        let path = entry.expect("readable entry").path();
+        if path.extension().is_some_and(|e| e == "toml") {
+            let src = SceneSource::read(&path).unwrap_or_else(|e| panic!("{e}"));
+            Plan::from_scene(&src).unwrap_or_else(|e| panic!("{e}"));
+            n += 1;
+        }
+    }
+    assert!(n >= 1, "configs/ should hold scenes");
+}
