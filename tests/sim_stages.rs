@@ -1,0 +1,108 @@
+//! The stepper runs only the stages a scene calls for, and the stability guard stops an unstable
+//! run with the step and the cause.
+
+use ciliasim::scene::plan::BackendChoice;
+use ciliasim::scene::{Plan, SceneSource};
+use ciliasim::sim::{SimError, Simulation, Stage, open_backend};
+
+fn simulation(text: &str) -> Simulation {
+    let src = SceneSource::parse(text, "test.toml").expect("scene parses");
+    let plan = Plan::from_scene(&src).expect("scene is valid");
+    let fluid = open_backend(&plan, BackendChoice::Cpu).expect("the CPU backend always opens");
+    Simulation::new(plan, fluid)
+}
+
+const CHANNEL: &str = r#"
+[domain]
+size = [4, 8, 4]
+[fluid]
+tau = 0.9
+body_force = [1e-6, 0.0, 0.0]
+[output]
+every = 10
+"#;
+
+#[test]
+fn a_steady_fluid_only_scene_runs_only_the_fluid_and_diagnostics() {
+    let sim = simulation(CHANNEL);
+    assert_eq!(sim.stages(), vec![Stage::Fluid, Stage::Diagnostics]);
+}
+
+#[test]
+fn an_oscillating_force_and_snapshots_add_their_stages() {
+    let text = CHANNEL
+        .replace(
+            "body_force = [1e-6, 0.0, 0.0]",
+            "body_force = [1e-6, 0.0, 0.0]\nbody_force_omega = 0.01",
+        )
+        .replace("every = 10", "every = 10\nfields_every = 5");
+    let sim = simulation(&text);
+    assert_eq!(
+        sim.stages(),
+        vec![
+            Stage::OscillatingForce,
+            Stage::Fluid,
+            Stage::Diagnostics,
+            Stage::Snapshots
+        ]
+    );
+}
+
+#[test]
+fn the_default_scene_runs_and_conserves_mass() {
+    let src = SceneSource::default_scene();
+    let plan = Plan::from_scene(&src).expect("default scene is valid");
+    let fluid = open_backend(&plan, BackendChoice::Cpu).expect("CPU backend");
+    let mut sim = Simulation::new(plan, fluid);
+    let (d0, _) = sim.diagnostics().expect("finite initial state");
+    for _ in 0..50 {
+        sim.step().expect("a step of the default scene succeeds");
+    }
+    let (d1, _) = sim.diagnostics().expect("stable after 50 steps");
+    // Half-way bounce-back conserves mass exactly; BFL on the sphere does not, by O(q-dependent
+    // interpolation) ~ (number of sphere links) * w * drho per step, far below 1e-9 of the total here.
+    assert!(
+        ((d1.mass - d0.mass) / d0.mass).abs() < 1e-9,
+        "mass {} -> {}",
+        d0.mass,
+        d1.mass
+    );
+    assert!(d1.momentum[0] > 0.0, "the body force drives flow along +x");
+}
+
+#[test]
+fn an_unstable_run_stops_with_the_step_and_the_cause() {
+    // tau = 0.5005 with a strong force: the flow accelerates past run.max_speed within a few
+    // hundred steps (a viscosity of 1.7e-4 barely resists F = 1e-3 in a 8-cell channel).
+    let text = r#"
+[domain]
+size = [4, 8, 4]
+[fluid]
+tau = 0.5005
+collision = "bgk"
+body_force = [1e-3, 0.0, 0.0]
+[run]
+max_speed = 0.2
+"#;
+    let mut sim = simulation(text);
+    let mut failure = None;
+    for _ in 0..2000 {
+        sim.step().expect("the fluid step itself does not fail");
+        if sim.due(10) {
+            if let Err(e) = sim.diagnostics() {
+                failure = Some(e);
+                break;
+            }
+        }
+    }
+    match failure {
+        Some(SimError::Unstable { step, cause }) => {
+            assert!(step > 0 && step % 10 == 0, "step {step}");
+            assert!(
+                cause.contains("max_speed") || cause.contains("finite"),
+                "{cause}"
+            );
+        }
+        other => panic!("expected an instability error, got {other:?}"),
+    }
+}
