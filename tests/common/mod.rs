@@ -85,8 +85,7 @@ pub fn half_way_channel(nx: usize, h: usize, nz: usize, collision: Collision, fo
 pub fn bfl_channel(m: usize, q: f64, collision: Collision, force: [f64; 3]) -> Channel {
     assert!(q > 0.0 && q < 1.0, "q must lie in (0, 1) so the first and last rows are fluid");
     let layout = Layout::new([1, m + 2, 1], [true, false, true], [[[0.0; 3]; 2]; 3]);
-    let y_low = 1.5 - q;
-    let y_high = m as f64 + 0.5 + q;
+    let (y_low, y_high) = (1.5 - q, m as f64 + 0.5 + q);
     let shapes = [
         Shape::HalfSpace { point: [0.0, y_low, 0.0], normal: [0.0, 1.0, 0.0] },
         Shape::HalfSpace { point: [0.0, y_high, 0.0], normal: [0.0, -1.0, 0.0] },
@@ -97,6 +96,10 @@ pub fn bfl_channel(m: usize, q: f64, collision: Collision, force: [f64; 3]) -> C
         "every link should cross a plane at q = {q}"
     );
     let fluid = fluid_from(&layout, &walls, collision, force);
+    // Link stores q in f32 (it is shared with WGSL), so the scheme sees the walls at the f32 q;
+    // compare with the walls where the scheme puts them (a shift of at most 3e-8 for q < 1).
+    let q_seen = q as f32 as f64;
+    let (y_low, y_high) = (1.5 - q_seen, m as f64 + 0.5 + q_seen);
     Channel { fluid, layout, walls, y_low, y_high, nu: collision.viscosity() }
 }
 
