@@ -107,7 +107,7 @@ const _: () = assert!(std::mem::size_of::<Link>() == 32);
 const _: () = assert!(std::mem::offset_of!(Link, wall_velocity) == 16);
 const _: () = assert!(std::mem::offset_of!(Link, q) == 28);
 
-/// The wall force of one link for the last step, by momentum exchange (thesis eq. 32),
+/// The wall force of one link for the last step, by momentum exchange (thesis eq. 32, ambient term at rho_0),
 /// in lattice units (x, y, z, unused). Keep in sync with `LinkForce` in shaders/common.wgsl.
 pub type LinkForce = [f32; 4];
 

@@ -9,7 +9,11 @@
 //!   q >= 1/2: f_k = f_i*(x_f) / (2q) + (2q - 1)/(2q) f_k*(x_f)  - w_i rho (c_i . u_b) / (q c_s^2)
 //! The coefficients of each formula sum to one, so they hold unchanged for the deviations g.
 //! Where x_f - c_i is not fluid (a gap one cell wide), the q < 1/2 branch falls back to half-way
-//! bounce-back. The force on the wall is eq. 32: (f_i* + f_k - 2 w_i rho(x_f)) c_i.
+//! bounce-back. The force on the wall is eq. 32 with the ambient term taken at the rest density:
+//! (f_i* + f_k - 2 w_i rho_0) c_i = (g_i* + g_k) c_i. The ambient term only has to make a body at
+//! rest in fluid at rest feel no force; the constant rho_0 does that (over a closed surface it sums
+//! to zero), whereas the local rho(x_f) that eq. 32 prints would also subtract the pressure of the
+//! flow and lose the pressure (form) drag.
 
 use super::{Real, SharedMut};
 use crate::fluid::{FluidError, Grid, Link, LinkForce, NO_UPSTREAM};
@@ -53,7 +57,9 @@ pub fn bounce_back_links<T: Real>(grid: &Grid, links: &[Link], g: &mut [T], forc
         };
         // SAFETY: see above; the target slot is owned by this link alone.
         unsafe { *ptr.0.add(k * n + link.target as usize) = reflected };
-        let m = (gi + reflected - two * w * drho).as_f64();
+        // Momentum carried into the wall by g_i* and back out by the reflected population; see the
+        // module comment for why the ambient term is at rho_0 and so drops out of the deviations.
+        let m = (gi + reflected).as_f64();
         *force = [(m * ci[0] as f64) as f32, (m * ci[1] as f64) as f32, (m * ci[2] as f64) as f32, 0.0];
     });
 }
