@@ -40,20 +40,30 @@ fn run_and_measure_drift(layout: &Layout, periodic_only: bool) -> f64 {
     let setup = FluidSetup {
         grid: layout.grid,
         solid: walls.solid.clone(),
-        relaxation: Collision::Trt { tau: 0.7, magic: 0.25 }.into(),
+        relaxation: Collision::Trt {
+            tau: 0.7,
+            magic: 0.25,
+        }
+        .into(),
         rho0: 1.0,
         body_force: [0.0; 3],
     };
     let mut fluid = CpuFluid::<f64>::new(setup).expect("mask matches grid");
     fluid.set_links(&walls.links).expect("valid links");
     let l = layout.size[0] as f64;
-    fluid.set_equilibrium(|c| smooth_flow(layout.position(c), l).1, |c| smooth_flow(layout.position(c), l).0);
+    fluid.set_equilibrium(
+        |c| smooth_flow(layout.position(c), l).1,
+        |c| smooth_flow(layout.position(c), l).0,
+    );
     // The mass of the deviations, sum of g over fluid cells: adding it to N rho_0 (as `mass()` does)
     // would round its changes away at 1e-16 of the total and hide a drift.
     let deviation_mass = |fluid: &mut CpuFluid<f64>| {
         let g = fluid.populations().expect("populations");
         let n = layout.grid.cells();
-        (0..g.len()).filter(|k| !walls.solid[k % n]).map(|k| g[k]).sum::<f64>()
+        (0..g.len())
+            .filter(|k| !walls.solid[k % n])
+            .map(|k| g[k])
+            .sum::<f64>()
     };
     let m0 = fluid.mass();
     let d0 = deviation_mass(&mut fluid);
@@ -63,8 +73,15 @@ fn run_and_measure_drift(layout: &Layout, periodic_only: bool) -> f64 {
     let d1 = deviation_mass(&mut fluid);
     println!("  total mass {m0:.6}, deviation mass {d0:.6e} -> {d1:.6e}");
     let fields = fluid.fields().expect("fields");
-    let still_moving = fields.velocity.iter().map(|u| u[0].abs() + u[1].abs() + u[2].abs()).fold(0.0, f64::max);
-    assert!(still_moving > 0.0 && d1.is_finite(), "the run should stay finite");
+    let still_moving = fields
+        .velocity
+        .iter()
+        .map(|u| u[0].abs() + u[1].abs() + u[2].abs())
+        .fold(0.0, f64::max);
+    assert!(
+        still_moving > 0.0 && d1.is_finite(),
+        "the run should stay finite"
+    );
     (d1 - d0).abs() / m0
 }
 
@@ -73,7 +90,10 @@ fn mass_is_conserved_to_round_off_over_ten_thousand_steps_in_a_periodic_box() {
     let layout = Layout::new([8, 8, 8], [true; 3], [[[0.0; 3]; 2]; 3]);
     let drift = run_and_measure_drift(&layout, true);
     println!("periodic 8^3, {STEPS} steps: relative mass drift {drift:.2e}");
-    assert!(drift < DRIFT_BOUND, "relative mass drift {drift:e} should be f64 round-off (< {DRIFT_BOUND:e})");
+    assert!(
+        drift < DRIFT_BOUND,
+        "relative mass drift {drift:e} should be f64 round-off (< {DRIFT_BOUND:e})"
+    );
 }
 
 #[test]
@@ -81,5 +101,8 @@ fn mass_is_conserved_to_round_off_over_ten_thousand_steps_between_half_way_walls
     let layout = Layout::new([8, 8, 8], [true, false, true], [[[0.0; 3]; 2]; 3]);
     let drift = run_and_measure_drift(&layout, false);
     println!("8^3 between half-way walls, {STEPS} steps: relative mass drift {drift:.2e}");
-    assert!(drift < DRIFT_BOUND, "relative mass drift {drift:e} should be f64 round-off (< {DRIFT_BOUND:e})");
+    assert!(
+        drift < DRIFT_BOUND,
+        "relative mass drift {drift:e} should be f64 round-off (< {DRIFT_BOUND:e})"
+    );
 }

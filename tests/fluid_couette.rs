@@ -31,13 +31,22 @@ fn half_way_couette_profile_is_linear_to_round_off_for_every_operator() {
     for c in [
         Collision::Bgk { tau: 0.7 },
         Collision::Bgk { tau: 1.5 },
-        Collision::Trt { tau: 0.9, magic: TRT_MAGIC_POISEUILLE },
-        Collision::Ladd { lambda_shear: -1.2, lambda_bulk: -1.2 },
+        Collision::Trt {
+            tau: 0.9,
+            magic: TRT_MAGIC_POISEUILLE,
+        },
+        Collision::Ladd {
+            lambda_shear: -1.2,
+            lambda_bulk: -1.2,
+        },
     ] {
         let mut ch = half_way_channel(2, 12, 2, c, [0.0; 3], [U, 0.0, 0.0]);
         let err = couette_error(&mut ch);
         println!("half-way Couette, {c:?}: max relative error {err:.3e}");
-        assert!(err < ROUND_OFF, "{c:?}: error {err:e} should be round-off (< {ROUND_OFF:e})");
+        assert!(
+            err < ROUND_OFF,
+            "{c:?}: error {err:e} should be round-off (< {ROUND_OFF:e})"
+        );
     }
 }
 
@@ -49,11 +58,17 @@ fn half_way_couette_profile_is_linear_to_round_off_for_every_operator() {
 fn ladd_bulk_eigenvalue_perturbs_couette_only_at_order_mach_squared() {
     let mach2 = 3.0 * U * U;
     for lambda_bulk in [-0.5, -0.9, -1.6] {
-        let c = Collision::Ladd { lambda_shear: -1.2, lambda_bulk };
+        let c = Collision::Ladd {
+            lambda_shear: -1.2,
+            lambda_bulk,
+        };
         let mut ch = half_way_channel(2, 12, 2, c, [0.0; 3], [U, 0.0, 0.0]);
         let err = couette_error(&mut ch);
         println!("half-way Couette, {c:?}: max relative error {err:.3e} (Ma^2 = {mach2:.2e})");
-        assert!(err < mach2, "{c:?}: error {err:e} should be below Ma^2 = {mach2:e}");
+        assert!(
+            err < mach2,
+            "{c:?}: error {err:e} should be below Ma^2 = {mach2:e}"
+        );
     }
 }
 
@@ -64,6 +79,9 @@ fn bfl_couette_profile_is_linear_to_round_off_at_q_one_quarter_and_seven_tenths(
         move_obstacle(&mut ch, 1, [U, 0.0, 0.0]);
         let err = couette_error(&mut ch);
         println!("BFL Couette, q = {q}: max relative error {err:.3e}");
-        assert!(err < ROUND_OFF, "q = {q}: error {err:e} should be round-off (< {ROUND_OFF:e})");
+        assert!(
+            err < ROUND_OFF,
+            "q = {q}: error {err:e} should be round-off (< {ROUND_OFF:e})"
+        );
     }
 }

@@ -20,17 +20,33 @@ fn check_balance(ch: &mut Channel, f: f64, what: &str) {
     let wall = ch.total_wall_force();
     let body = f * ch.fluid_cells() as f64;
     let rel = (wall[0] - body).abs() / body;
-    println!("{what}: wall force {:.10e}, body force {body:.10e}, relative difference {rel:.2e}", wall[0]);
-    assert!(rel < F32_FORCES, "{what}: wall force {} vs body force {body}: {rel:e}", wall[0]);
+    println!(
+        "{what}: wall force {:.10e}, body force {body:.10e}, relative difference {rel:.2e}",
+        wall[0]
+    );
+    assert!(
+        rel < F32_FORCES,
+        "{what}: wall force {} vs body force {body}: {rel:e}",
+        wall[0]
+    );
     let cross = wall[1].abs().max(wall[2].abs()) / body;
     // The two walls push in opposite y directions with the fluid pressure; their sum cancels.
-    assert!(cross < F32_FORCES, "{what}: net wall force across the channel {cross:e} of the body force");
+    assert!(
+        cross < F32_FORCES,
+        "{what}: net wall force across the channel {cross:e} of the body force"
+    );
 }
 
 #[test]
 fn steady_half_way_channel_walls_take_the_whole_body_force() {
     let f = 2e-6;
-    for c in [Collision::Bgk { tau: 0.8 }, Collision::Ladd { lambda_shear: -1.2, lambda_bulk: -0.7 }] {
+    for c in [
+        Collision::Bgk { tau: 0.8 },
+        Collision::Ladd {
+            lambda_shear: -1.2,
+            lambda_bulk: -0.7,
+        },
+    ] {
         let mut ch = half_way_channel(2, 16, 2, c, [f, 0.0, 0.0], [0.0; 3]);
         check_balance(&mut ch, f, &format!("half-way, {c:?}"));
     }
@@ -53,7 +69,13 @@ fn steady_bfl_channel_walls_take_the_whole_body_force_at_q_one_quarter_and_seven
 fn couette_walls_feel_the_viscous_shear_stress_rho_nu_u_over_h() {
     let u = 1.0 / 128.0;
     let (nx, h, nz) = (2, 12, 2);
-    for c in [Collision::Bgk { tau: 0.8 }, Collision::Trt { tau: 1.1, magic: 0.25 }] {
+    for c in [
+        Collision::Bgk { tau: 0.8 },
+        Collision::Trt {
+            tau: 1.1,
+            magic: 0.25,
+        },
+    ] {
         let mut ch = half_way_channel(nx, h, nz, c, [0.0; 3], [u, 0.0, 0.0]);
         run_to_steady(&mut ch, 200, 1e-14, 400_000);
         let mut forces = Vec::new();
@@ -61,11 +83,24 @@ fn couette_walls_feel_the_viscous_shear_stress_rho_nu_u_over_h() {
         let grid = ch.layout.grid;
         let (mut top, mut bottom) = (0.0, 0.0);
         for (link, f) in ch.walls.links.iter().zip(&forces) {
-            if grid.coords(link.target as usize)[1] == 0 { bottom += f[0] } else { top += f[0] }
+            if grid.coords(link.target as usize)[1] == 0 {
+                bottom += f[0]
+            } else {
+                top += f[0]
+            }
         }
         let stress = ch.nu * u / h as f64 * (nx * nz) as f64;
-        println!("Couette, {c:?}: force on the top wall {top:.8e}, bottom {bottom:.8e}, rho nu U A / H = {stress:.8e}");
-        assert!((top + stress).abs() < F32_FORCES * stress, "{c:?}: top wall force {top:e} vs {:e}", -stress);
-        assert!((bottom - stress).abs() < F32_FORCES * stress, "{c:?}: bottom wall force {bottom:e} vs {stress:e}");
+        println!(
+            "Couette, {c:?}: force on the top wall {top:.8e}, bottom {bottom:.8e}, rho nu U A / H = {stress:.8e}"
+        );
+        assert!(
+            (top + stress).abs() < F32_FORCES * stress,
+            "{c:?}: top wall force {top:e} vs {:e}",
+            -stress
+        );
+        assert!(
+            (bottom - stress).abs() < F32_FORCES * stress,
+            "{c:?}: bottom wall force {bottom:e} vs {stress:e}"
+        );
     }
 }

@@ -40,9 +40,18 @@ fn steady_profile(c: Collision) -> Vec<(f64, f64)> {
 fn operators() -> [Collision; 4] {
     [
         Collision::Bgk { tau: TAU },
-        Collision::Trt { tau: TAU, magic: TRT_MAGIC_POISEUILLE },
-        Collision::Trt { tau: TAU, magic: 0.3 },
-        Collision::Ladd { lambda_shear: -1.0 / TAU, lambda_bulk: -1.0 / TAU },
+        Collision::Trt {
+            tau: TAU,
+            magic: TRT_MAGIC_POISEUILLE,
+        },
+        Collision::Trt {
+            tau: TAU,
+            magic: 0.3,
+        },
+        Collision::Ladd {
+            lambda_shear: -1.0 / TAU,
+            lambda_bulk: -1.0 / TAU,
+        },
     ]
 }
 
@@ -53,15 +62,27 @@ fn every_operator_gives_the_parabola_shifted_by_its_lambda_slip() {
     let nu = Collision::Bgk { tau: TAU }.viscosity();
     let u_max = poiseuille(H as f64 / 2.0, 0.0, H as f64, FORCE, nu);
     for c in operators() {
-        assert!((c.viscosity() - nu).abs() < 1e-15, "{c:?} should have the common viscosity");
+        assert!(
+            (c.viscosity() - nu).abs() < 1e-15,
+            "{c:?} should have the common viscosity"
+        );
         let s = slip(lambda_of(c), nu);
         let worst = steady_profile(c)
             .iter()
             .map(|&(y, u)| (u - poiseuille(y, 0.0, H as f64, FORCE, nu) - s).abs())
             .fold(0.0, f64::max);
-        println!("{:5} Lambda = {:.4}: slip {:.4e} = {:.4} of u_max, deviation from the slip law {:.2e} of u_max",
-            c.name(), lambda_of(c), s, s / u_max, worst / u_max);
-        assert!(worst < 1e-10 * u_max, "{c:?}: deviation {worst:e} from the slip law should be round-off");
+        println!(
+            "{:5} Lambda = {:.4}: slip {:.4e} = {:.4} of u_max, deviation from the slip law {:.2e} of u_max",
+            c.name(),
+            lambda_of(c),
+            s,
+            s / u_max,
+            worst / u_max
+        );
+        assert!(
+            worst < 1e-10 * u_max,
+            "{c:?}: deviation {worst:e} from the slip law should be round-off"
+        );
     }
 }
 
@@ -80,8 +101,19 @@ fn bgk_trt_and_ladd_profiles_differ_only_by_their_slip_difference() {
                 .zip(&profiles[b])
                 .map(|(pa, pb)| (pa.1 - pb.1 - ds).abs())
                 .fold(0.0, f64::max);
-            println!("{} vs {}: slip difference {:.4e} of u_max, residual {:.2e}", ops[a].name(), ops[b].name(), ds / u_max, worst / u_max);
-            assert!(worst < 1e-10 * u_max, "{:?} vs {:?}: residual {worst:e} beyond the slip difference", ops[a], ops[b]);
+            println!(
+                "{} vs {}: slip difference {:.4e} of u_max, residual {:.2e}",
+                ops[a].name(),
+                ops[b].name(),
+                ds / u_max,
+                worst / u_max
+            );
+            assert!(
+                worst < 1e-10 * u_max,
+                "{:?} vs {:?}: residual {worst:e} beyond the slip difference",
+                ops[a],
+                ops[b]
+            );
         }
     }
 }
@@ -94,11 +126,27 @@ fn ladd_bulk_eigenvalue_changes_the_poiseuille_profile_only_at_order_mach_square
     let nu = Collision::Bgk { tau: TAU }.viscosity();
     let u_max = poiseuille(H as f64 / 2.0, 0.0, H as f64, FORCE, nu);
     let mach2 = 3.0 * u_max * u_max;
-    let equal = steady_profile(Collision::Ladd { lambda_shear: -1.0 / TAU, lambda_bulk: -1.0 / TAU });
+    let equal = steady_profile(Collision::Ladd {
+        lambda_shear: -1.0 / TAU,
+        lambda_bulk: -1.0 / TAU,
+    });
     for lambda_bulk in [-0.5, -1.0, -1.6] {
-        let other = steady_profile(Collision::Ladd { lambda_shear: -1.0 / TAU, lambda_bulk });
-        let worst = equal.iter().zip(&other).map(|(a, b)| (a.1 - b.1).abs()).fold(0.0, f64::max);
-        println!("Ladd lambda_bulk = {lambda_bulk}: change {:.2e} of u_max (Ma^2 = {mach2:.2e})", worst / u_max);
-        assert!(worst < mach2 * u_max, "lambda_bulk = {lambda_bulk}: change {worst:e} exceeds Ma^2 u_max");
+        let other = steady_profile(Collision::Ladd {
+            lambda_shear: -1.0 / TAU,
+            lambda_bulk,
+        });
+        let worst = equal
+            .iter()
+            .zip(&other)
+            .map(|(a, b)| (a.1 - b.1).abs())
+            .fold(0.0, f64::max);
+        println!(
+            "Ladd lambda_bulk = {lambda_bulk}: change {:.2e} of u_max (Ma^2 = {mach2:.2e})",
+            worst / u_max
+        );
+        assert!(
+            worst < mach2 * u_max,
+            "lambda_bulk = {lambda_bulk}: change {worst:e} exceeds Ma^2 u_max"
+        );
     }
 }

@@ -23,7 +23,10 @@ fn half_way_error(collision: Collision, h: usize) -> f64 {
     let mut ch = half_way_channel(1, h, 1, collision, [f, 0.0, 0.0], [0.0; 3]);
     run_to_steady(&mut ch, 200, 1e-14, 200_000);
     let (y, u): (Vec<f64>, Vec<f64>) = ch.profile().into_iter().unzip();
-    let exact: Vec<f64> = y.iter().map(|&y| poiseuille(y, ch.y_low, ch.y_high, f, nu)).collect();
+    let exact: Vec<f64> = y
+        .iter()
+        .map(|&y| poiseuille(y, ch.y_low, ch.y_high, f, nu))
+        .collect();
     max_relative(&u, &exact)
 }
 
@@ -32,15 +35,27 @@ fn half_way_bounce_back_poiseuille_is_exact_for_bgk_at_tau_half_plus_sqrt3_over_
     let tau = 0.5 + 3f64.sqrt() / 4.0;
     let err = half_way_error(Collision::Bgk { tau }, 12);
     println!("BGK tau = {tau:.6}, H = 12: max relative error {err:.3e}");
-    assert!(err < ROUND_OFF, "max relative error {err:e} should be round-off (< {ROUND_OFF:e})");
+    assert!(
+        err < ROUND_OFF,
+        "max relative error {err:e} should be round-off (< {ROUND_OFF:e})"
+    );
 }
 
 #[test]
 fn half_way_bounce_back_poiseuille_is_exact_for_trt_with_magic_three_sixteenths_at_any_tau() {
     for tau in [0.6, 1.0, 1.7] {
-        let err = half_way_error(Collision::Trt { tau, magic: TRT_MAGIC_POISEUILLE }, 12);
+        let err = half_way_error(
+            Collision::Trt {
+                tau,
+                magic: TRT_MAGIC_POISEUILLE,
+            },
+            12,
+        );
         println!("TRT tau = {tau}, Lambda = 3/16, H = 12: max relative error {err:.3e}");
-        assert!(err < ROUND_OFF, "tau = {tau}: max relative error {err:e} should be round-off (< {ROUND_OFF:e})");
+        assert!(
+            err < ROUND_OFF,
+            "tau = {tau}: max relative error {err:e} should be round-off (< {ROUND_OFF:e})"
+        );
     }
 }
 
@@ -53,13 +68,19 @@ fn bfl_error(m: usize, q: f64, collision: Collision) -> (f64, f64) {
     let mut ch = bfl_channel(m, q, collision, [f, 0.0, 0.0]);
     run_to_steady(&mut ch, 200, 1e-13, 400_000);
     let (y, u): (Vec<f64>, Vec<f64>) = ch.profile().into_iter().unzip();
-    let exact: Vec<f64> = y.iter().map(|&y| poiseuille(y, ch.y_low, ch.y_high, f, nu)).collect();
+    let exact: Vec<f64> = y
+        .iter()
+        .map(|&y| poiseuille(y, ch.y_low, ch.y_high, f, nu))
+        .collect();
     (h, l2_relative(&u, &exact))
 }
 
 fn bfl_order(q: f64) -> f64 {
     let collision = Collision::Bgk { tau: 0.8 };
-    let (h, err): (Vec<f64>, Vec<f64>) = [8, 16, 32].iter().map(|&m| bfl_error(m, q, collision)).unzip();
+    let (h, err): (Vec<f64>, Vec<f64>) = [8, 16, 32]
+        .iter()
+        .map(|&m| bfl_error(m, q, collision))
+        .unzip();
     let order = convergence_order(&h, &err);
     for (h, e) in h.iter().zip(&err) {
         println!("BFL q = {q}, BGK tau = 0.8, H = {h:5.2}: L2 relative error {e:.4e}");
@@ -75,11 +96,17 @@ const BFL_MIN_ORDER: f64 = 1.8;
 #[test]
 fn bfl_poiseuille_converges_at_second_order_with_walls_at_q_one_quarter() {
     let order = bfl_order(0.25);
-    assert!(order >= BFL_MIN_ORDER, "fitted order {order:.3} should be >= {BFL_MIN_ORDER} (BFL is second order)");
+    assert!(
+        order >= BFL_MIN_ORDER,
+        "fitted order {order:.3} should be >= {BFL_MIN_ORDER} (BFL is second order)"
+    );
 }
 
 #[test]
 fn bfl_poiseuille_converges_at_second_order_with_walls_at_q_seven_tenths() {
     let order = bfl_order(0.7);
-    assert!(order >= BFL_MIN_ORDER, "fitted order {order:.3} should be >= {BFL_MIN_ORDER} (BFL is second order)");
+    assert!(
+        order >= BFL_MIN_ORDER,
+        "fitted order {order:.3} should be >= {BFL_MIN_ORDER} (BFL is second order)"
+    );
 }

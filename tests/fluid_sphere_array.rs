@@ -46,7 +46,13 @@ fn sphere_array(l: usize, collision: Collision) -> Measured {
     let lf = l as f64;
     let a = (SOLID_FRACTION * 3.0 / (4.0 * PI)).cbrt() * lf;
     let layout = Layout::new([l, l, l], [true; 3], [[[0.0; 3]; 2]; 3]);
-    let walls = build_static_walls(&layout, &[Shape::Sphere { center: [lf / 2.0; 3], radius: a }]);
+    let walls = build_static_walls(
+        &layout,
+        &[Shape::Sphere {
+            center: [lf / 2.0; 3],
+            radius: a,
+        }],
+    );
     let setup = FluidSetup {
         grid: layout.grid,
         solid: walls.solid.clone(),
@@ -70,7 +76,10 @@ fn sphere_array(l: usize, collision: Collision) -> Measured {
             fluid.link_forces(&mut forces).expect("forces");
             let me: f64 = forces.iter().map(|f| f[0]).sum();
             let fluid_cells = walls.solid.iter().filter(|s| !**s).count() as f64;
-            return Measured { k, balance: me / (FORCE * fluid_cells) };
+            return Measured {
+                k,
+                balance: me / (FORCE * fluid_cells),
+            };
         }
         last = k;
     }
@@ -82,18 +91,37 @@ const F32_FORCES: f64 = 1e-6;
 
 #[test]
 fn steady_flow_through_a_sphere_array_balances_the_body_force_by_momentum_exchange() {
-    for collision in [Collision::Bgk { tau: 0.8 }, Collision::Trt { tau: 0.8, magic: 3.0 / 16.0 }] {
+    for collision in [
+        Collision::Bgk { tau: 0.8 },
+        Collision::Trt {
+            tau: 0.8,
+            magic: 3.0 / 16.0,
+        },
+    ] {
         let r = sphere_array(12, collision);
-        println!("sphere array L = 12, {collision:?}: momentum exchange / body force = {:.9}", r.balance);
-        assert!((r.balance - 1.0).abs() < F32_FORCES, "{collision:?}: force balance {} should be 1", r.balance);
+        println!(
+            "sphere array L = 12, {collision:?}: momentum exchange / body force = {:.9}",
+            r.balance
+        );
+        assert!(
+            (r.balance - 1.0).abs() < F32_FORCES,
+            "{collision:?}: force balance {} should be 1",
+            r.balance
+        );
     }
 }
 
 #[test]
 fn sphere_array_drag_converges_to_zick_homsy_at_solid_fraction_one_eighth() {
     let reference = sangani_acrivos_k(SOLID_FRACTION);
-    assert!((reference - 4.292).abs() < 0.01, "series {reference} vs Zick and Homsy 4.292");
-    let collision = Collision::Trt { tau: 0.8, magic: 3.0 / 16.0 };
+    assert!(
+        (reference - 4.292).abs() < 0.01,
+        "series {reference} vs Zick and Homsy 4.292"
+    );
+    let collision = Collision::Trt {
+        tau: 0.8,
+        magic: 3.0 / 16.0,
+    };
     let errors: Vec<f64> = [16, 20]
         .iter()
         .map(|&l| {
@@ -103,6 +131,13 @@ fn sphere_array_drag_converges_to_zick_homsy_at_solid_fraction_one_eighth() {
             err
         })
         .collect();
-    assert!(errors[1].abs() < errors[0].abs(), "the drag error should shrink with resolution: {errors:?}");
-    assert!(errors[1].abs() < 0.03, "drag error {:.2} % at a = 6.2 beyond 3 %", 100.0 * errors[1]);
+    assert!(
+        errors[1].abs() < errors[0].abs(),
+        "the drag error should shrink with resolution: {errors:?}"
+    );
+    assert!(
+        errors[1].abs() < 0.03,
+        "drag error {:.2} % at a = 6.2 beyond 3 %",
+        100.0 * errors[1]
+    );
 }

@@ -55,7 +55,11 @@ fn fitted_viscosity(collision: Collision, l: usize) -> f64 {
         fluid.step().expect("CPU step");
         if t >= t0 {
             let f = fluid.fields().expect("fields");
-            let e: f64 = f.velocity.iter().map(|u| u[0] * u[0] + u[1] * u[1] + u[2] * u[2]).sum();
+            let e: f64 = f
+                .velocity
+                .iter()
+                .map(|u| u[0] * u[0] + u[1] * u[1] + u[2] * u[2])
+                .sum();
             ts.push(t as f64);
             log_e.push(e.ln());
         }
@@ -67,8 +71,13 @@ fn check(collision: Collision) {
     let nu = collision.viscosity();
     let nu_eff = fitted_viscosity(collision, 32);
     let rel = nu_eff / nu - 1.0;
-    println!("Taylor-Green 32 x 32, {collision:?}: nu = {nu:.6}, fitted {nu_eff:.6}, relative error {rel:+.3e}");
-    assert!(rel.abs() < VISCOSITY_TOLERANCE, "{collision:?}: viscosity error {rel:e} beyond 1 %");
+    println!(
+        "Taylor-Green 32 x 32, {collision:?}: nu = {nu:.6}, fitted {nu_eff:.6}, relative error {rel:+.3e}"
+    );
+    assert!(
+        rel.abs() < VISCOSITY_TOLERANCE,
+        "{collision:?}: viscosity error {rel:e} beyond 1 %"
+    );
 }
 
 #[test]
@@ -79,12 +88,24 @@ fn taylor_green_energy_decay_gives_the_set_viscosity_to_one_percent_with_bgk() {
 
 #[test]
 fn taylor_green_energy_decay_gives_the_set_viscosity_to_one_percent_with_trt() {
-    check(Collision::Trt { tau: 0.8, magic: 3.0 / 16.0 });
-    check(Collision::Trt { tau: 0.56, magic: 0.25 });
+    check(Collision::Trt {
+        tau: 0.8,
+        magic: 3.0 / 16.0,
+    });
+    check(Collision::Trt {
+        tau: 0.56,
+        magic: 0.25,
+    });
 }
 
 #[test]
 fn taylor_green_energy_decay_gives_the_set_viscosity_to_one_percent_with_ladd() {
-    check(Collision::Ladd { lambda_shear: -1.0 / 0.8, lambda_bulk: -1.0 });
-    check(Collision::Ladd { lambda_shear: -1.0 / 0.56, lambda_bulk: -0.8 });
+    check(Collision::Ladd {
+        lambda_shear: -1.0 / 0.8,
+        lambda_bulk: -1.0,
+    });
+    check(Collision::Ladd {
+        lambda_shear: -1.0 / 0.56,
+        lambda_bulk: -0.8,
+    });
 }

@@ -33,7 +33,10 @@ impl Complex {
     }
     fn div(self, o: Complex) -> Complex {
         let d = o.0 * o.0 + o.1 * o.1;
-        Complex((self.0 * o.0 + self.1 * o.1) / d, (self.1 * o.0 - self.0 * o.1) / d)
+        Complex(
+            (self.0 * o.0 + self.1 * o.1) / d,
+            (self.1 * o.0 - self.0 * o.1) / d,
+        )
     }
     fn cosh(self) -> Complex {
         Complex(self.0.cosh() * self.1.cos(), self.0.sinh() * self.1.sin())
@@ -47,13 +50,18 @@ impl Complex {
 fn womersley(y: f64, t: f64, h: f64, f0: f64, omega: f64, nu: f64) -> f64 {
     let k = Complex(1.0, 1.0).scale((omega / (2.0 * nu)).sqrt());
     let ratio = k.scale(y - h / 2.0).cosh().div(k.scale(h / 2.0).cosh());
-    let amp = Complex(1.0 - ratio.0, -ratio.1).div(Complex(0.0, omega)).scale(f0);
+    let amp = Complex(1.0 - ratio.0, -ratio.1)
+        .div(Complex(0.0, omega))
+        .scale(f0);
     amp.mul(Complex((omega * t).cos(), (omega * t).sin())).0
 }
 
 /// Largest error over one period (after `warm_up` periods) relative to the largest velocity.
 fn womersley_error(h: usize) -> f64 {
-    let collision = Collision::Trt { tau: 0.8, magic: TRT_MAGIC_POISEUILLE };
+    let collision = Collision::Trt {
+        tau: 0.8,
+        magic: TRT_MAGIC_POISEUILLE,
+    };
     let nu = collision.viscosity();
     let hf = h as f64;
     let omega = nu * (2.0 * ALPHA / hf).powi(2);
@@ -63,11 +71,21 @@ fn womersley_error(h: usize) -> f64 {
     // Start from the analytic state at t = 0 so that only its non-equilibrium part is a transient;
     // 8 periods damp the slowest mode, exp(-nu pi^2 t / H^2), by exp(-8 * 2 pi * pi^2 / (4 alpha^2)) = 1e-6.
     let layout = ch.layout.clone();
-    ch.fluid.set_equilibrium(|_| 1.0, |c| [womersley(layout.position(c)[1], 0.0, hf, f0, omega, nu), 0.0, 0.0]);
+    ch.fluid.set_equilibrium(
+        |_| 1.0,
+        |c| {
+            [
+                womersley(layout.position(c)[1], 0.0, hf, f0, omega, nu),
+                0.0,
+                0.0,
+            ]
+        },
+    );
     let warm_up = 8 * period;
     let (mut worst, mut peak) = (0.0f64, 0.0f64);
     for n in 1..=warm_up + period {
-        ch.fluid.set_body_force([f0 * (omega * n as f64).cos(), 0.0, 0.0]);
+        ch.fluid
+            .set_body_force([f0 * (omega * n as f64).cos(), 0.0, 0.0]);
         ch.fluid.step().expect("CPU step");
         if n > warm_up {
             for (y, u) in ch.profile() {
@@ -85,9 +103,14 @@ fn womersley_flow_converges_at_second_order_to_the_analytic_oscillating_profile(
     let hs = [8.0, 16.0, 32.0];
     let errs: Vec<f64> = hs.iter().map(|&h| womersley_error(h as usize)).collect();
     for (h, e) in hs.iter().zip(&errs) {
-        println!("Womersley alpha = {ALPHA}, TRT tau = 0.8, Lambda = 3/16, H = {h}: max error {e:.4e} of the peak velocity");
+        println!(
+            "Womersley alpha = {ALPHA}, TRT tau = 0.8, Lambda = 3/16, H = {h}: max error {e:.4e} of the peak velocity"
+        );
     }
     let order = convergence_order(&hs, &errs);
     println!("Womersley: fitted order {order:.3}");
-    assert!(order >= 1.8, "fitted order {order:.3} should be >= 1.8 (the scheme is second order)");
+    assert!(
+        order >= 1.8,
+        "fitted order {order:.3} should be >= 1.8 (the scheme is second order)"
+    );
 }

@@ -2,7 +2,10 @@
 //! (BFL) walls, running to a steady state, velocity profiles, error norms and convergence-order fits.
 //!
 //! Nothing here asserts physics; the tests in tests/fluid_*.rs state the claims and the tolerances.
-#![allow(dead_code, reason = "each test binary uses its own subset of the helpers")]
+#![allow(
+    dead_code,
+    reason = "each test binary uses its own subset of the helpers"
+)]
 
 use ciliasim::fluid::cpu::CpuFluid;
 use ciliasim::fluid::geometry::Shape;
@@ -29,7 +32,10 @@ impl Channel {
 
     /// (y, u_x) of the fluid nodes on the column x = 0, z = 0, in increasing y.
     pub fn profile(&mut self) -> Vec<(f64, f64)> {
-        let fields = self.fluid.fields().expect("the CPU backend always reports fields");
+        let fields = self
+            .fluid
+            .fields()
+            .expect("the CPU backend always reports fields");
         let grid = self.layout.grid;
         (0..grid.ny)
             .map(|y| grid.index(0, y, 0))
@@ -41,8 +47,12 @@ impl Channel {
     /// Sum of the momentum-exchange forces of every link, over the last step.
     pub fn total_wall_force(&mut self) -> [f64; 3] {
         let mut forces = Vec::new();
-        self.fluid.link_forces(&mut forces).expect("the CPU backend always reports link forces");
-        forces.iter().fold([0.0; 3], |s, f| [s[0] + f[0], s[1] + f[1], s[2] + f[2]])
+        self.fluid
+            .link_forces(&mut forces)
+            .expect("the CPU backend always reports link forces");
+        forces
+            .iter()
+            .fold([0.0; 3], |s, f| [s[0] + f[0], s[1] + f[1], s[2] + f[2]])
     }
 
     pub fn fluid_cells(&self) -> usize {
@@ -50,8 +60,15 @@ impl Channel {
     }
 }
 
-fn fluid_from(layout: &Layout, walls: &StaticWalls, collision: Collision, force: [f64; 3]) -> CpuFluid<f64> {
-    collision.check_stable().expect("test parameters should be linearly stable");
+fn fluid_from(
+    layout: &Layout,
+    walls: &StaticWalls,
+    collision: Collision,
+    force: [f64; 3],
+) -> CpuFluid<f64> {
+    collision
+        .check_stable()
+        .expect("test parameters should be linearly stable");
     let setup = FluidSetup {
         grid: layout.grid,
         solid: walls.solid.clone(),
@@ -60,19 +77,35 @@ fn fluid_from(layout: &Layout, walls: &StaticWalls, collision: Collision, force:
         body_force: force,
     };
     let mut fluid = CpuFluid::<f64>::new(setup).expect("the solid mask matches the grid");
-    fluid.set_links(&walls.links).expect("links from build_static_walls are valid");
+    fluid
+        .set_links(&walls.links)
+        .expect("links from build_static_walls are valid");
     fluid
 }
 
 /// A channel of `h` cells between half-way bounce-back walls at y = 0 and y = h (the layout's face
 /// walls), `nx` x `nz` cells across, with the high wall moving at `top_velocity`.
-pub fn half_way_channel(nx: usize, h: usize, nz: usize, collision: Collision, force: [f64; 3], top_velocity: [f64; 3]) -> Channel {
+pub fn half_way_channel(
+    nx: usize,
+    h: usize,
+    nz: usize,
+    collision: Collision,
+    force: [f64; 3],
+    top_velocity: [f64; 3],
+) -> Channel {
     let mut wall_velocity = [[[0.0; 3]; 2]; 3];
     wall_velocity[1][1] = top_velocity;
     let layout = Layout::new([nx, h, nz], [true, false, true], wall_velocity);
     let walls = build_static_walls(&layout, &[]);
     let fluid = fluid_from(&layout, &walls, collision, force);
-    Channel { fluid, layout, walls, y_low: 0.0, y_high: h as f64, nu: collision.viscosity() }
+    Channel {
+        fluid,
+        layout,
+        walls,
+        y_low: 0.0,
+        y_high: h as f64,
+        nu: collision.viscosity(),
+    }
 }
 
 /// A channel with `m` fluid node rows between two off-lattice planes (Shape::HalfSpace) that both sit
@@ -83,12 +116,21 @@ pub fn half_way_channel(nx: usize, h: usize, nz: usize, collision: Collision, fo
 /// holds m + 2 rows: row 0 and row m + 1 lie inside the planes, rows 1..=m are fluid. The planes sit
 /// at y = 3/2 - q and y = m + 1/2 + q, so the channel is m - 1 + 2q wide.
 pub fn bfl_channel(m: usize, q: f64, collision: Collision, force: [f64; 3]) -> Channel {
-    assert!(q > 0.0 && q < 1.0, "q must lie in (0, 1) so the first and last rows are fluid");
+    assert!(
+        q > 0.0 && q < 1.0,
+        "q must lie in (0, 1) so the first and last rows are fluid"
+    );
     let layout = Layout::new([1, m + 2, 1], [true, false, true], [[[0.0; 3]; 2]; 3]);
     let (y_low, y_high) = (1.5 - q, m as f64 + 0.5 + q);
     let shapes = [
-        Shape::HalfSpace { point: [0.0, y_low, 0.0], normal: [0.0, 1.0, 0.0] },
-        Shape::HalfSpace { point: [0.0, y_high, 0.0], normal: [0.0, -1.0, 0.0] },
+        Shape::HalfSpace {
+            point: [0.0, y_low, 0.0],
+            normal: [0.0, 1.0, 0.0],
+        },
+        Shape::HalfSpace {
+            point: [0.0, y_high, 0.0],
+            normal: [0.0, -1.0, 0.0],
+        },
     ];
     let walls = build_static_walls(&layout, &shapes);
     assert!(
@@ -100,7 +142,14 @@ pub fn bfl_channel(m: usize, q: f64, collision: Collision, force: [f64; 3]) -> C
     // compare with the walls where the scheme puts them (a shift of at most 3e-8 for q < 1).
     let q_seen = q as f32 as f64;
     let (y_low, y_high) = (1.5 - q_seen, m as f64 + 0.5 + q_seen);
-    Channel { fluid, layout, walls, y_low, y_high, nu: collision.viscosity() }
+    Channel {
+        fluid,
+        layout,
+        walls,
+        y_low,
+        y_high,
+        nu: collision.viscosity(),
+    }
 }
 
 /// Gives every link of obstacle `owner` the wall velocity `u` (build_static_walls leaves obstacles at rest).
@@ -110,9 +159,21 @@ pub fn move_obstacle(channel: &mut Channel, owner: usize, u: [f64; 3]) {
         .links
         .iter()
         .zip(&channel.walls.owner)
-        .map(|(l, o)| if *o == Some(owner) { Link { wall_velocity: u.map(|v| v as f32), ..*l } } else { *l })
+        .map(|(l, o)| {
+            if *o == Some(owner) {
+                Link {
+                    wall_velocity: u.map(|v| v as f32),
+                    ..*l
+                }
+            } else {
+                *l
+            }
+        })
         .collect();
-    channel.fluid.set_links(&links).expect("only the wall velocity changed");
+    channel
+        .fluid
+        .set_links(&links)
+        .expect("only the wall velocity changed");
     channel.walls.links = links;
 }
 
@@ -124,12 +185,19 @@ pub fn run_to_steady(channel: &mut Channel, every: usize, tol: f64, max_steps: u
     let mut steps = 0;
     while steps < max_steps {
         for _ in 0..every {
-            channel.fluid.step().expect("the CPU backend steps without error");
+            channel
+                .fluid
+                .step()
+                .expect("the CPU backend steps without error");
         }
         steps += every;
         let now = channel.profile();
         let scale = now.iter().map(|p| p.1.abs()).fold(0.0, f64::max);
-        let change = now.iter().zip(&last).map(|(a, b)| (a.1 - b.1).abs()).fold(0.0, f64::max);
+        let change = now
+            .iter()
+            .zip(&last)
+            .map(|(a, b)| (a.1 - b.1).abs())
+            .fold(0.0, f64::max);
         if change <= tol * scale {
             return steps;
         }
@@ -154,7 +222,11 @@ pub fn l2_relative(num: &[f64], exact: &[f64]) -> f64 {
 /// Largest |a - b| over the largest |b|.
 pub fn max_relative(num: &[f64], exact: &[f64]) -> f64 {
     assert_eq!(num.len(), exact.len());
-    let e = num.iter().zip(exact).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+    let e = num
+        .iter()
+        .zip(exact)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max);
     e / exact.iter().map(|b| b.abs()).fold(0.0, f64::max)
 }
 
