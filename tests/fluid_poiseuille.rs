@@ -5,6 +5,11 @@
 //! Lambda = (tau+ - 1/2)(tau- - 1/2) equals 3/16 (Ginzburg and d'Humieres 2003): for BGK that is
 //! tau = 1/2 + sqrt(3)/4, for TRT any tau with the magic parameter 3/16. The interpolated walls of
 //! Bouzidi, Firdaouss and Lallemand (2001) are second-order accurate for any q.
+//!
+//! The BFL channels (`common::bfl_channel`) place two Shape::HalfSpace planes off the lattice, each
+//! at distance q from the nearest fluid row, inside a box walled in y whose face layers are never
+//! reached by a fluid link; the box is periodic in x and z. Their width is m - 1 + 2q for m fluid
+//! rows, so the resolutions are m = 8, 16, 32 at the same q rather than exact doublings of H.
 
 mod common;
 
