@@ -7,3 +7,4 @@
 
 pub mod fluid;
 pub mod lattice;
+pub mod output;

@@ -1,0 +1,106 @@
+//! The one error type of the output module. Every variant names the file and the operation
+//! that failed, so that a message alone tells the user which file to look at and what to change.
+//! Nothing here decides whether an error is fatal: the caller does.
+
+use std::path::PathBuf;
+
+/// The error type of the HDF5 library, or an uninhabited stand-in when the crate is built
+/// without the `hdf5` feature (the variants that carry it then cannot occur).
+#[cfg(feature = "hdf5")]
+pub type Hdf5Error = hdf5::Error;
+/// The error type of the HDF5 library, or an uninhabited stand-in when the crate is built
+/// without the `hdf5` feature (the variants that carry it then cannot occur).
+#[cfg(not(feature = "hdf5"))]
+pub type Hdf5Error = std::convert::Infallible;
+
+/// Errors from writing or reading results and checkpoints.
+#[derive(Debug, thiserror::Error)]
+pub enum OutputError {
+    /// This build of ciliasim has no HDF5 support.
+    #[error(
+        "cannot write {path}: this ciliasim was built without HDF5 support; \
+         rebuild with the default feature `hdf5` (needs libhdf5-dev and pkg-config)"
+    )]
+    Disabled { path: PathBuf },
+    /// The field geometry cannot describe a lattice.
+    #[error("invalid field geometry for {path}: {reason}")]
+    InvalidGeometry { path: PathBuf, reason: String },
+    /// The HDF5 file could not be created or opened.
+    #[error(
+        "cannot {action} HDF5 file {path}: {source}; check that the folder exists, is writable, \
+         and that no other program holds the file open"
+    )]
+    Open {
+        path: PathBuf,
+        action: &'static str,
+        source: Hdf5Error,
+    },
+    /// Creating or writing a group, dataset or attribute failed.
+    #[error("cannot write {object} in {path}: {source}; check free disk space and quotas")]
+    Write {
+        path: PathBuf,
+        object: String,
+        source: Hdf5Error,
+    },
+    /// Reading a group, dataset or attribute failed.
+    #[error(
+        "cannot read {object} from {path}: {source}; the file may be incomplete or not written by ciliasim"
+    )]
+    Read {
+        path: PathBuf,
+        object: String,
+        source: Hdf5Error,
+    },
+    /// Flushing written data to disk failed.
+    #[error("cannot flush {path} to disk after writing {object}: {source}; check free disk space")]
+    Flush {
+        path: PathBuf,
+        object: String,
+        source: Hdf5Error,
+    },
+    /// An array handed to the writer does not match the geometry or its own declared shape.
+    #[error(
+        "{object} for {path} has {got} values but {expected} are needed; this is a bug in the caller"
+    )]
+    Length {
+        path: PathBuf,
+        object: String,
+        expected: usize,
+        got: usize,
+    },
+    /// A metadata string contains a NUL character, which HDF5 strings cannot hold.
+    #[error(
+        "metadata field `{field}` for {path} contains a NUL character; remove it from the scene or command line"
+    )]
+    NulInString { path: PathBuf, field: String },
+    /// A snapshot for this step was already written.
+    #[error("a snapshot of step {step} already exists in {path}; each step can be written once")]
+    SnapshotExists { path: PathBuf, step: u64 },
+    /// A series was appended with a row length different from its first row.
+    #[error(
+        "series {series} in {path} has rows of {expected} values, this row has {got}; keep the row length fixed"
+    )]
+    SeriesWidth {
+        path: PathBuf,
+        series: String,
+        expected: usize,
+        got: usize,
+    },
+    /// A group or dataset name is not usable.
+    #[error("cannot use `{name}` as a name in {path}: {reason}")]
+    BadName {
+        path: PathBuf,
+        name: String,
+        reason: &'static str,
+    },
+    /// A plain file operation (sidecar, temporary file, rename) failed.
+    #[error("cannot {action} {path}: {source}; check that the folder exists and is writable")]
+    Io {
+        path: PathBuf,
+        action: &'static str,
+        source: std::io::Error,
+    },
+    /// A file opened as a checkpoint is not a usable ciliasim checkpoint.
+    #[error("{path} is not a usable ciliasim checkpoint: {reason}")]
+    NotACheckpoint { path: PathBuf, reason: String },
+}

@@ -1,0 +1,137 @@
+//! Results output: an HDF5 file per run with metadata, diagnostics time series, field snapshots
+//! and free-form series, plus an XDMF sidecar so that ParaView opens the snapshots as a time
+//! series. Checkpoints for restarts live in their own files (see [`write_checkpoint`]).
+//!
+//! This module owns the file layout and nothing else: it knows no fluid backend, scene or
+//! stepper. Callers hand it plain values ([`RunMetadata`], [`FieldGeometry`], [`Diagnostics`],
+//! slices of densities and velocities). Everything written is flushed before the call returns,
+//! so a run killed between two writes leaves a file readable up to its last record.
+//!
+//! Layout of a results file (`run.h5`):
+//!
+//! ```text
+//! /                       attributes: format, format_version, version, backend, precision,
+//!                         device, scene_name, started, command_line, scene_text,
+//!                         status ("running" until finish), steps_completed, wall_seconds
+//! /diagnostics/step       (N,)    u64
+//! /diagnostics/time       (N,)    f64
+//! /diagnostics/mass       (N,)    f64
+//! /diagnostics/momentum   (N, 3)  f64
+//! /diagnostics/max_speed  (N,)    f64
+//! /fields                 attributes: size (nx, ny, nz), origin (x, y, z), spacing
+//! /fields/step_XXXXXXXX   attributes: step, time
+//!     density             (nz, ny, nx)     shuffle + deflate
+//!     velocity            (nz, ny, nx, 3)  shuffle + deflate
+//! /<group>/<name>         (N, len) f64, from [`Recorder::append_series`]
+//! ```
+//!
+//! Arrays are C order with x fastest, the order of the fluid grid (cell x + nx (y + ny z)).
+//! The scene text is a variable-length string attribute: its characters live in the file's
+//! global heap, not in the object header, so the 64 KiB header limit on attributes does not
+//! apply (a test writes a 200 KiB scene).
+
+#[cfg(feature = "hdf5")]
+mod checkpoint;
+mod error;
+#[cfg(feature = "hdf5")]
+mod xdmf;
+
+#[cfg(feature = "hdf5")]
+mod recorder;
+#[cfg(not(feature = "hdf5"))]
+mod recorder_disabled;
+
+#[cfg(feature = "hdf5")]
+pub use checkpoint::{Checkpoint, read_checkpoint, write_checkpoint};
+pub use error::OutputError;
+#[cfg(feature = "hdf5")]
+pub use recorder::Recorder;
+#[cfg(not(feature = "hdf5"))]
+pub use recorder_disabled::Recorder;
+
+/// Who made a results file, with what, and from which scene. Written once, as root attributes.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct RunMetadata {
+    /// ciliasim version (`CARGO_PKG_VERSION`).
+    pub version: String,
+    /// Fluid backend, for example "cpu" or "gpu".
+    pub backend: String,
+    /// Floating-point precision of the fluid backend, for example "f32".
+    pub precision: String,
+    /// Device description, for example the adapter name.
+    pub device: String,
+    /// Name of the scene (file stem or the name inside the scene).
+    pub scene_name: String,
+    /// The full scene text as read, so that a result can be rerun from its file alone.
+    pub scene_text: String,
+    /// Start time of the run, ISO 8601.
+    pub started: String,
+    /// The command line that started the run.
+    pub command_line: String,
+}
+
+/// Where the lattice nodes of a snapshot sit in space.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FieldGeometry {
+    /// Cells along x, y, z.
+    pub size: [usize; 3],
+    /// Position of the node of cell (0, 0, 0), x, y, z. The stepper passes 0.5 on each axis
+    /// because lattice nodes sit at cell centres.
+    pub origin: [f64; 3],
+    /// Distance between neighbouring nodes, the same on every axis.
+    pub spacing: f64,
+}
+
+impl FieldGeometry {
+    /// Number of cells, the length a density slice must have.
+    pub fn cells(&self) -> usize {
+        self.size.iter().product()
+    }
+
+    /// Shape of a scalar field in the file and in XDMF: (nz, ny, nx), slowest axis first.
+    pub fn shape_zyx(&self) -> [usize; 3] {
+        [self.size[2], self.size[1], self.size[0]]
+    }
+}
+
+/// One row of the diagnostics time series.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Diagnostics {
+    pub step: u64,
+    pub time: f64,
+    /// Total fluid mass, lattice units.
+    pub mass: f64,
+    /// Total fluid momentum, x, y, z, lattice units.
+    pub momentum: [f64; 3],
+    /// Largest fluid speed on the lattice, lattice units.
+    pub max_speed: f64,
+}
+
+/// Floating-point types a field snapshot can be written in. Sealed: only `f32` and `f64`,
+/// the two types XDMF describes as `NumberType="Float"`.
+#[cfg(feature = "hdf5")]
+pub trait FieldScalar: hdf5::H5Type + Copy + sealed::Sealed {
+    /// Bytes per value, the XDMF `Precision`.
+    const PRECISION: usize;
+}
+
+/// Floating-point types a field snapshot can be written in (`f32` or `f64`).
+#[cfg(not(feature = "hdf5"))]
+pub trait FieldScalar: Copy + sealed::Sealed {
+    /// Bytes per value, the XDMF `Precision`.
+    const PRECISION: usize;
+}
+
+impl FieldScalar for f32 {
+    const PRECISION: usize = 4;
+}
+
+impl FieldScalar for f64 {
+    const PRECISION: usize = 8;
+}
+
+mod sealed {
+    pub trait Sealed {}
+    impl Sealed for f32 {}
+    impl Sealed for f64 {}
+}

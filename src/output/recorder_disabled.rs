@@ -1,0 +1,69 @@
+//! [`Recorder`] in a build without the `hdf5` feature: the same API, whose `create` refuses
+//! with [`OutputError::Disabled`] so that a run asked to write results says why it cannot,
+//! instead of running without output. It must never pretend to have written anything.
+
+use std::path::{Path, PathBuf};
+
+use super::{Diagnostics, FieldGeometry, FieldScalar, OutputError, RunMetadata};
+
+/// Stand-in for the HDF5 results file; it cannot be created in this build.
+pub struct Recorder {
+    never: std::convert::Infallible,
+}
+
+impl Recorder {
+    /// Always fails: this build has no HDF5 support.
+    pub fn create(
+        path: &Path,
+        _meta: &RunMetadata,
+        _geometry: &FieldGeometry,
+    ) -> Result<Recorder, OutputError> {
+        Err(OutputError::Disabled {
+            path: PathBuf::from(path),
+        })
+    }
+
+    pub fn path(&self) -> &Path {
+        match self.never {}
+    }
+
+    pub fn xdmf_path(&self) -> &Path {
+        match self.never {}
+    }
+
+    pub fn diagnostics_rows(&self) -> usize {
+        match self.never {}
+    }
+
+    pub fn append_diagnostics(&mut self, _d: &Diagnostics) -> Result<(), OutputError> {
+        match self.never {}
+    }
+
+    pub fn append_series(
+        &mut self,
+        _group: &str,
+        _name: &str,
+        _values: &[f64],
+    ) -> Result<(), OutputError> {
+        match self.never {}
+    }
+
+    pub fn write_snapshot<T: FieldScalar>(
+        &mut self,
+        _step: u64,
+        _time: f64,
+        _density: &[T],
+        _velocity: &[[T; 3]],
+    ) -> Result<(), OutputError> {
+        match self.never {}
+    }
+
+    pub fn finish(
+        self,
+        _steps_done: u64,
+        _wall_seconds: f64,
+        _status: &str,
+    ) -> Result<(), OutputError> {
+        match self.never {}
+    }
+}
