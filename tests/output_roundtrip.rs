@@ -4,7 +4,8 @@
 
 use anyhow::{Context, Result};
 use ciliasim::output::{
-    Checkpoint, Diagnostics, FieldGeometry, OutputError, Recorder, RunMetadata, read_checkpoint, write_checkpoint,
+    Checkpoint, Diagnostics, FieldGeometry, OutputError, Recorder, RunMetadata, read_checkpoint,
+    write_checkpoint,
 };
 use hdf5::types::VarLenUnicode;
 
@@ -21,24 +22,41 @@ fn meta(scene_text: &str) -> RunMetadata {
     }
 }
 
-const GEOMETRY: FieldGeometry = FieldGeometry { size: [4, 3, 2], origin: [0.5, 0.5, 0.5], spacing: 1.0 };
+const GEOMETRY: FieldGeometry = FieldGeometry {
+    size: [4, 3, 2],
+    origin: [0.5, 0.5, 0.5],
+    spacing: 1.0,
+};
 
 fn diag(i: u64) -> Diagnostics {
     let f = i as f64;
-    Diagnostics { step: 10 * i, time: 10.0 * f, mass: 24.0 + f * 1e-9, momentum: [f, -f, 0.5 * f], max_speed: 0.01 * f }
+    Diagnostics {
+        step: 10 * i,
+        time: 10.0 * f,
+        mass: 24.0 + f * 1e-9,
+        momentum: [f, -f, 0.5 * f],
+        max_speed: 0.01 * f,
+    }
 }
 
 /// Density and velocity whose every value encodes its cell and snapshot, so a transposed or
 /// shifted write cannot pass.
 fn fields(snapshot: usize) -> (Vec<f64>, Vec<[f64; 3]>) {
     let cells = GEOMETRY.cells();
-    let density = (0..cells).map(|c| 1.0 + 0.001 * c as f64 + snapshot as f64).collect();
-    let velocity = (0..cells).map(|c| [c as f64, 100.0 + c as f64, -(c as f64) - snapshot as f64]).collect();
+    let density = (0..cells)
+        .map(|c| 1.0 + 0.001 * c as f64 + snapshot as f64)
+        .collect();
+    let velocity = (0..cells)
+        .map(|c| [c as f64, 100.0 + c as f64, -(c as f64) - snapshot as f64])
+        .collect();
     (density, velocity)
 }
 
 fn string_attr(loc: &hdf5::Group, name: &str) -> Result<String> {
-    let v: VarLenUnicode = loc.attr(name)?.read_scalar().with_context(|| format!("attribute {name}"))?;
+    let v: VarLenUnicode = loc
+        .attr(name)?
+        .read_scalar()
+        .with_context(|| format!("attribute {name}"))?;
     Ok(v.as_str().to_string())
 }
 
@@ -70,8 +88,14 @@ fn diagnostics_snapshots_and_metadata_read_back_exactly() -> Result<()> {
         ("mass", |d| d.mass),
         ("max_speed", |d| d.max_speed),
     ] {
-        let values = file.dataset(&format!("diagnostics/{name}"))?.read_raw::<f64>()?;
-        assert_eq!(values, (0..5).map(|i| f(diag(i))).collect::<Vec<_>>(), "diagnostics/{name}");
+        let values = file
+            .dataset(&format!("diagnostics/{name}"))?
+            .read_raw::<f64>()?;
+        assert_eq!(
+            values,
+            (0..5).map(|i| f(diag(i))).collect::<Vec<_>>(),
+            "diagnostics/{name}"
+        );
     }
 
     for s in 0..2 {
@@ -90,7 +114,10 @@ fn diagnostics_snapshots_and_metadata_read_back_exactly() -> Result<()> {
         assert_eq!(cell.to_vec(), vec![7.0, 107.0, -7.0 - s as f64]);
         if hdf5::filters::deflate_available() {
             assert!(
-                density.filters().iter().any(|f| matches!(f, hdf5::filters::Filter::Deflate(_))),
+                density
+                    .filters()
+                    .iter()
+                    .any(|f| matches!(f, hdf5::filters::Filter::Deflate(_))),
                 "snapshots should be deflated when the library has deflate: {:?}",
                 density.filters()
             );
@@ -100,13 +127,19 @@ fn diagnostics_snapshots_and_metadata_read_back_exactly() -> Result<()> {
     assert_eq!(string_attr(&file, "scene_text")?, scene);
     assert_eq!(string_attr(&file, "backend")?, "cpu");
     assert_eq!(string_attr(&file, "device")?, "test machine");
-    assert_eq!(string_attr(&file, "command_line")?, "ciliasim run roundtrip.toml");
+    assert_eq!(
+        string_attr(&file, "command_line")?,
+        "ciliasim run roundtrip.toml"
+    );
     assert_eq!(string_attr(&file, "started")?, "2026-12-14T08:00:00Z");
     assert_eq!(string_attr(&file, "status")?, "completed");
     assert_eq!(string_attr(&file, "format")?, "ciliasim-results");
     assert_eq!(file.attr("steps_completed")?.read_scalar::<u64>()?, 200);
     assert_eq!(file.attr("wall_seconds")?.read_scalar::<f64>()?, 1.25);
-    assert_eq!(file.group("fields")?.attr("size")?.read_raw::<u64>()?, vec![4, 3, 2]);
+    assert_eq!(
+        file.group("fields")?.attr("size")?.read_raw::<u64>()?,
+        vec![4, 3, 2]
+    );
     Ok(())
 }
 
@@ -132,7 +165,9 @@ fn f32_snapshots_are_stored_as_f32() -> Result<()> {
 fn a_scene_text_larger_than_the_64_kib_header_limit_is_stored_whole() -> Result<()> {
     let dir = tempfile::tempdir()?;
     let path = dir.path().join("big.h5");
-    let scene: String = (0..10_000).map(|i| format!("# line {i:05} of a long scene\n")).collect();
+    let scene: String = (0..10_000)
+        .map(|i| format!("# line {i:05} of a long scene\n"))
+        .collect();
     assert!(scene.len() > 200 * 1024);
     Recorder::create(&path, &meta(&scene), &GEOMETRY)?.finish(0, 0.0, "completed")?;
     let file = hdf5::File::open(&path)?;
@@ -150,16 +185,33 @@ fn series_grow_by_rows_of_fixed_length_in_nested_groups() -> Result<()> {
         rec.append_series("particles/0", "position", &[x, 2.0 * x, 3.0 * x])?;
         rec.append_series("tips", "cilium_0", &[x, -x])?;
     }
-    let err = rec.append_series("tips", "cilium_0", &[1.0]).expect_err("a shorter row should be refused");
-    assert!(matches!(err, OutputError::SeriesWidth { expected: 2, got: 1, .. }), "{err}");
-    let err = rec.append_series("fields", "x", &[1.0]).expect_err("/fields should be reserved");
+    let err = rec
+        .append_series("tips", "cilium_0", &[1.0])
+        .expect_err("a shorter row should be refused");
+    assert!(
+        matches!(
+            err,
+            OutputError::SeriesWidth {
+                expected: 2,
+                got: 1,
+                ..
+            }
+        ),
+        "{err}"
+    );
+    let err = rec
+        .append_series("fields", "x", &[1.0])
+        .expect_err("/fields should be reserved");
     assert!(matches!(err, OutputError::BadName { .. }), "{err}");
     rec.finish(3, 0.0, "completed")?;
 
     let file = hdf5::File::open(&path)?;
     let pos = file.dataset("particles/0/position")?;
     assert_eq!(pos.shape(), vec![3, 3]);
-    assert_eq!(pos.read_raw::<f64>()?, vec![0.0, 0.0, 0.0, 1.0, 2.0, 3.0, 2.0, 4.0, 6.0]);
+    assert_eq!(
+        pos.read_raw::<f64>()?,
+        vec![0.0, 0.0, 0.0, 1.0, 2.0, 3.0, 2.0, 4.0, 6.0]
+    );
     assert_eq!(file.dataset("tips/cilium_0")?.shape(), vec![3, 2]);
     Ok(())
 }
@@ -170,13 +222,35 @@ fn wrong_field_lengths_and_repeated_steps_are_refused() -> Result<()> {
     let path = dir.path().join("bad.h5");
     let mut rec = Recorder::create(&path, &meta(""), &GEOMETRY)?;
     let (d, v) = fields(0);
-    let err = rec.write_snapshot(0, 0.0, &d[1..], &v).expect_err("a short density should be refused");
-    assert!(matches!(err, OutputError::Length { expected: 24, got: 23, .. }), "{err}");
+    let err = rec
+        .write_snapshot(0, 0.0, &d[1..], &v)
+        .expect_err("a short density should be refused");
+    assert!(
+        matches!(
+            err,
+            OutputError::Length {
+                expected: 24,
+                got: 23,
+                ..
+            }
+        ),
+        "{err}"
+    );
     rec.write_snapshot(0, 0.0, &d, &v)?;
-    let err = rec.write_snapshot(0, 0.0, &d, &v).expect_err("a second snapshot of step 0 should be refused");
-    assert!(matches!(err, OutputError::SnapshotExists { step: 0, .. }), "{err}");
-    let bad = FieldGeometry { size: [4, 0, 2], ..GEOMETRY };
-    let err = Recorder::create(&dir.path().join("empty.h5"), &meta(""), &bad).err().context("empty axis")?;
+    let err = rec
+        .write_snapshot(0, 0.0, &d, &v)
+        .expect_err("a second snapshot of step 0 should be refused");
+    assert!(
+        matches!(err, OutputError::SnapshotExists { step: 0, .. }),
+        "{err}"
+    );
+    let bad = FieldGeometry {
+        size: [4, 0, 2],
+        ..GEOMETRY
+    };
+    let err = Recorder::create(&dir.path().join("empty.h5"), &meta(""), &bad)
+        .err()
+        .context("empty axis")?;
     assert!(matches!(err, OutputError::InvalidGeometry { .. }), "{err}");
     Ok(())
 }
@@ -185,7 +259,9 @@ fn wrong_field_lengths_and_repeated_steps_are_refused() -> Result<()> {
 fn a_missing_folder_is_reported_with_the_file_name() -> Result<()> {
     let dir = tempfile::tempdir()?;
     let path = dir.path().join("no/such/folder/run.h5");
-    let err = Recorder::create(&path, &meta(""), &GEOMETRY).err().context("create should fail")?;
+    let err = Recorder::create(&path, &meta(""), &GEOMETRY)
+        .err()
+        .context("create should fail")?;
     assert!(err.to_string().contains("no/such/folder/run.h5"), "{err}");
     Ok(())
 }
@@ -200,7 +276,9 @@ fn checkpoints_round_trip_and_replace_the_previous_one_whole() -> Result<()> {
         time: 1234.0,
         size: GEOMETRY.size,
         populations: (0..19 * cells).map(|i| i as f64 * 1e-6 - 0.003).collect(),
-        arrays: [("solid_positions".to_string(), vec![1.0, 2.0, 3.0])].into_iter().collect(),
+        arrays: [("solid_positions".to_string(), vec![1.0, 2.0, 3.0])]
+            .into_iter()
+            .collect(),
         scene_text: "[domain]\n".into(),
     };
     write_checkpoint(&path, &cp)?;
@@ -208,11 +286,16 @@ fn checkpoints_round_trip_and_replace_the_previous_one_whole() -> Result<()> {
     cp.step = 2000;
     write_checkpoint(&path, &cp)?;
     assert_eq!(read_checkpoint(&path)?, cp);
-    assert!(!dir.path().join("restart.h5.partial").exists(), "the partial file should be renamed away");
+    assert!(
+        !dir.path().join("restart.h5.partial").exists(),
+        "the partial file should be renamed away"
+    );
 
     let results = dir.path().join("results.h5");
     Recorder::create(&results, &meta(""), &GEOMETRY)?.finish(0, 0.0, "completed")?;
-    let err = read_checkpoint(&results).err().context("a results file is not a checkpoint")?;
+    let err = read_checkpoint(&results)
+        .err()
+        .context("a results file is not a checkpoint")?;
     assert!(matches!(err, OutputError::NotACheckpoint { .. }), "{err}");
     Ok(())
 }

@@ -33,8 +33,14 @@ fn parse(xml: &str) -> Result<Vec<Element>> {
         } else if let Some(after) = rest.strip_prefix("</") {
             let end = after.find('>').context("unterminated end tag")?;
             let name = after[..end].trim();
-            let open = stack.pop().with_context(|| format!("</{name}> without an open element"))?;
-            ensure!(elements[open].name == name, "</{name}> closes <{}>", elements[open].name);
+            let open = stack
+                .pop()
+                .with_context(|| format!("</{name}> without an open element"))?;
+            ensure!(
+                elements[open].name == name,
+                "</{name}> closes <{}>",
+                elements[open].name
+            );
             rest = &after[end + 1..];
         } else if let Some(after) = rest.strip_prefix('<') {
             let end = after.find('>').context("unterminated start tag")?;
@@ -44,22 +50,38 @@ fn parse(xml: &str) -> Result<Vec<Element>> {
             };
             let name_end = body.find(char::is_whitespace).unwrap_or(body.len());
             let name = &body[..name_end];
-            ensure!(!name.is_empty() && name.chars().all(|c| c.is_alphanumeric() || c == '_'), "bad tag <{name}>");
+            ensure!(
+                !name.is_empty() && name.chars().all(|c| c.is_alphanumeric() || c == '_'),
+                "bad tag <{name}>"
+            );
             let mut attrs = BTreeMap::new();
             let mut a = body[name_end..].trim_start();
             while !a.is_empty() {
-                let eq = a.find('=').with_context(|| format!("attribute without = in <{name}>"))?;
+                let eq = a
+                    .find('=')
+                    .with_context(|| format!("attribute without = in <{name}>"))?;
                 let key = a[..eq].trim().to_string();
-                let v = a[eq + 1..].trim_start().strip_prefix('"').with_context(|| format!("unquoted {key}"))?;
+                let v = a[eq + 1..]
+                    .trim_start()
+                    .strip_prefix('"')
+                    .with_context(|| format!("unquoted {key}"))?;
                 let close = v.find('"').with_context(|| format!("unterminated {key}"))?;
                 ensure!(!v[..close].contains('<'), "< in attribute {key}");
-                ensure!(attrs.insert(key.clone(), v[..close].to_string()).is_none(), "repeated {key}");
+                ensure!(
+                    attrs.insert(key.clone(), v[..close].to_string()).is_none(),
+                    "repeated {key}"
+                );
                 a = v[close + 1..].trim_start();
             }
             if stack.is_empty() {
                 roots += 1;
             }
-            elements.push(Element { name: name.to_string(), attrs, text: String::new(), parent: stack.last().copied() });
+            elements.push(Element {
+                name: name.to_string(),
+                attrs,
+                text: String::new(),
+                parent: stack.last().copied(),
+            });
             if !empty {
                 stack.push(elements.len() - 1);
             }
@@ -69,7 +91,10 @@ fn parse(xml: &str) -> Result<Vec<Element>> {
             let text = &rest[..end];
             for (i, _) in text.match_indices('&') {
                 let entity = &text[i..text[i..].find(';').map_or(text.len(), |e| i + e + 1)];
-                ensure!(["&amp;", "&lt;", "&gt;", "&quot;", "&apos;"].contains(&entity), "bare & in text");
+                ensure!(
+                    ["&amp;", "&lt;", "&gt;", "&quot;", "&apos;"].contains(&entity),
+                    "bare & in text"
+                );
             }
             match stack.last() {
                 Some(&open) => elements[open].text.push_str(text.trim()),
@@ -89,7 +114,11 @@ fn parse(xml: &str) -> Result<Vec<Element>> {
 fn sidecar_is_well_formed_and_matches_the_datasets_of_every_snapshot() -> Result<()> {
     let dir = tempfile::tempdir()?;
     let path = dir.path().join("run.h5");
-    let geometry = FieldGeometry { size: [4, 3, 2], origin: [0.5, 0.5, 0.5], spacing: 1.0 };
+    let geometry = FieldGeometry {
+        size: [4, 3, 2],
+        origin: [0.5, 0.5, 0.5],
+        spacing: 1.0,
+    };
     let mut rec = Recorder::create(&path, &RunMetadata::default(), &geometry)?;
     let density = vec![1.0f64; geometry.cells()];
     let velocity = vec![[0.0f64; 3]; geometry.cells()];
@@ -105,7 +134,9 @@ fn sidecar_is_well_formed_and_matches_the_datasets_of_every_snapshot() -> Result
         .iter()
         .position(|e| e.attrs.get("CollectionType").map(String::as_str) == Some("Temporal"))
         .context("a temporal collection")?;
-    let steps: Vec<usize> = (0..elements.len()).filter(|&i| elements[i].parent == Some(collection)).collect();
+    let steps: Vec<usize> = (0..elements.len())
+        .filter(|&i| elements[i].parent == Some(collection))
+        .collect();
     assert_eq!(steps.len(), 2, "one grid per snapshot");
 
     let file = hdf5::File::open(&path)?;
@@ -117,16 +148,30 @@ fn sidecar_is_well_formed_and_matches_the_datasets_of_every_snapshot() -> Result
         let topology = child("Topology").context("Topology")?;
         assert_eq!(topology.attrs["TopologyType"], "3DCoRectMesh");
         assert_eq!(topology.attrs["Dimensions"], "2 3 4", "nz ny nx");
-        assert_eq!(child("Geometry").context("Geometry")?.attrs["GeometryType"], "ORIGIN_DXDYDZ");
+        assert_eq!(
+            child("Geometry").context("Geometry")?.attrs["GeometryType"],
+            "ORIGIN_DXDYDZ"
+        );
 
         for attribute in children.iter().filter(|e| e.name == "Attribute") {
-            let index = elements.iter().position(|e| std::ptr::eq(e, *attribute)).context("index")?;
-            let item = elements.iter().find(|e| e.parent == Some(index)).context("DataItem")?;
+            let index = elements
+                .iter()
+                .position(|e| std::ptr::eq(e, *attribute))
+                .context("index")?;
+            let item = elements
+                .iter()
+                .find(|e| e.parent == Some(index))
+                .context("DataItem")?;
             assert_eq!(item.attrs["Format"], "HDF");
             let (h5, dataset) = item.text.split_once(':').context("file:dataset")?;
-            assert_eq!(h5, "run.h5", "the file name must be relative so the pair can be moved");
-            let shape: Vec<usize> =
-                item.attrs["Dimensions"].split(' ').map(str::parse).collect::<Result<_, _>>()?;
+            assert_eq!(
+                h5, "run.h5",
+                "the file name must be relative so the pair can be moved"
+            );
+            let shape: Vec<usize> = item.attrs["Dimensions"]
+                .split(' ')
+                .map(str::parse)
+                .collect::<Result<_, _>>()?;
             assert_eq!(file.dataset(dataset)?.shape(), shape, "{dataset}");
             let (kind, expected) = match attribute.attrs["Name"].as_str() {
                 "density" => ("Scalar", vec![2, 3, 4]),
@@ -144,7 +189,13 @@ fn sidecar_is_well_formed_and_matches_the_datasets_of_every_snapshot() -> Result
 
 #[test]
 fn the_tokenizer_rejects_malformed_xml() {
-    for bad in ["<a><b></a></b>", "<a x=1/>", "<a>&</a>", "<a></a><b/>", "<a>"] {
+    for bad in [
+        "<a><b></a></b>",
+        "<a x=1/>",
+        "<a>&</a>",
+        "<a></a><b/>",
+        "<a>",
+    ] {
         assert!(parse(bad).is_err(), "{bad} should be rejected");
     }
     assert!(parse(r#"<?xml version="1.0"?><a x="1"><b/>t &amp; u</a>"#).is_ok());
@@ -154,12 +205,19 @@ fn the_tokenizer_rejects_malformed_xml() {
 fn a_new_run_removes_the_sidecar_of_an_earlier_run_of_the_same_name() -> Result<()> {
     let dir = tempfile::tempdir()?;
     let path = dir.path().join("run.h5");
-    let geometry = FieldGeometry { size: [2, 2, 2], origin: [0.5; 3], spacing: 1.0 };
+    let geometry = FieldGeometry {
+        size: [2, 2, 2],
+        origin: [0.5; 3],
+        spacing: 1.0,
+    };
     let mut rec = Recorder::create(&path, &RunMetadata::default(), &geometry)?;
     rec.write_snapshot(0, 0.0, &[1.0f32; 8], &[[0.0f32; 3]; 8])?;
     drop(rec);
     assert!(dir.path().join("run.xmf").exists());
     let rec = Recorder::create(&path, &RunMetadata::default(), &geometry)?;
-    assert!(!rec.xdmf_path().exists(), "a sidecar must not point at snapshots the new file lacks");
+    assert!(
+        !rec.xdmf_path().exists(),
+        "a sidecar must not point at snapshots the new file lacks"
+    );
     Ok(())
 }
