@@ -1,8 +1,12 @@
 //! A run that stops without `Recorder::finish` still leaves a readable results file holding
 //! every record written before it stopped, with `status` still "running" so readers can tell.
 //! Two ways of stopping: dropping the recorder (an error unwinding through the stepper), and the
-//! process being killed with SIGKILL, which runs no destructor and no atexit handler, so only
-//! what each call flushed can be on disk.
+//! process dying by a signal (SIGABRT here), which runs no destructor and no atexit handler, so
+//! only what each call flushed can be on disk.
+//!
+//! HDF5 1.10 locks an open file with flock, and a child process inherits the descriptor (HDF5
+//! does not open with O_CLOEXEC), so the two tests take `SERIAL`: otherwise the child spawned by
+//! one test holds the lock on the other test's file while it runs, and that reopen fails.
 #![cfg(feature = "hdf5")]
 
 use std::path::Path;
@@ -19,6 +23,8 @@ const GEOMETRY: FieldGeometry = FieldGeometry {
 };
 /// Set for the child process of the kill test; holds the path it writes.
 const CHILD_ENV: &str = "CILIASIM_OUTPUT_KILLED_CHILD";
+/// Keeps the tests of this file from overlapping (see the file comment).
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 fn row(i: u64) -> Diagnostics {
     Diagnostics {
@@ -82,6 +88,9 @@ fn check_partial_run(path: &Path) -> Result<()> {
 
 #[test]
 fn a_recorder_dropped_without_finish_leaves_every_row_readable() -> Result<()> {
+    let _serial = SERIAL
+        .lock()
+        .unwrap_or_else(|poisoned| poisoned.into_inner());
     let dir = tempfile::tempdir()?;
     let path = dir.path().join("dropped.h5");
     drop(write_partial_run(&path)?);
@@ -91,14 +100,16 @@ fn a_recorder_dropped_without_finish_leaves_every_row_readable() -> Result<()> {
 #[test]
 fn a_run_killed_after_its_last_write_leaves_every_row_readable() -> Result<()> {
     if let Some(path) = std::env::var_os(CHILD_ENV) {
-        // Child: write, then die the hard way while the file is still open.
-        let rec = write_partial_run(Path::new(&path))?;
-        let _ = Command::new("kill")
-            .args(["-KILL", &std::process::id().to_string()])
-            .status();
-        std::mem::forget(rec);
+        // Child: write, then die while the file is still open. SIGABRT, like SIGKILL, runs no
+        // destructor and no atexit handler (HDF5 closes its files in one). Spawning `kill -KILL`
+        // instead would hand the open HDF5 descriptor, and with it the file's lock, to the
+        // `kill` process, racing the parent's reopen.
+        let _rec = write_partial_run(Path::new(&path))?;
         std::process::abort();
     }
+    let _serial = SERIAL
+        .lock()
+        .unwrap_or_else(|poisoned| poisoned.into_inner());
     let dir = tempfile::tempdir()?;
     let path = dir.path().join("killed.h5");
     let status = Command::new(std::env::current_exe()?)

@@ -203,6 +203,10 @@ fn series_grow_by_rows_of_fixed_length_in_nested_groups() -> Result<()> {
         .append_series("fields", "x", &[1.0])
         .expect_err("/fields should be reserved");
     assert!(matches!(err, OutputError::BadName { .. }), "{err}");
+    let err = rec
+        .append_series("diagnostics", "step", &[1.0])
+        .expect_err("diagnostics/step is taken");
+    assert!(matches!(err, OutputError::BadName { .. }), "{err}");
     rec.finish(3, 0.0, "completed")?;
 
     let file = hdf5::File::open(&path)?;
@@ -244,6 +248,10 @@ fn wrong_field_lengths_and_repeated_steps_are_refused() -> Result<()> {
         matches!(err, OutputError::SnapshotExists { step: 0, .. }),
         "{err}"
     );
+    let err = Recorder::create(&dir.path().join("run.xmf"), &meta(""), &GEOMETRY)
+        .err()
+        .context("a .xmf results path should be refused")?;
+    assert!(matches!(err, OutputError::BadName { .. }), "{err}");
     let bad = FieldGeometry {
         size: [4, 0, 2],
         ..GEOMETRY

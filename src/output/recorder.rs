@@ -67,6 +67,13 @@ impl Recorder {
         geometry: &FieldGeometry,
     ) -> Result<Recorder, OutputError> {
         check_geometry(path, geometry)?;
+        if path.extension().is_some_and(|e| e == "xmf") {
+            return Err(OutputError::BadName {
+                path: path.to_path_buf(),
+                name: path.display().to_string(),
+                reason: "the results file needs an extension other than .xmf (use .h5): the XDMF sidecar takes .xmf",
+            });
+        }
         let file = File::create(path).map_err(|source| OutputError::Open {
             path: path.to_path_buf(),
             action: "create",
@@ -200,6 +207,13 @@ impl Recorder {
         }
         let key = format!("/{group}/{name}");
         if !self.series.contains_key(&key) {
+            if self.file.link_exists(&key) {
+                return Err(OutputError::BadName {
+                    path: self.path.clone(),
+                    name: key,
+                    reason: "an object of this name already exists and is not a series from append_series",
+                });
+            }
             if values.is_empty() {
                 return Err(OutputError::Length {
                     path: self.path.clone(),
