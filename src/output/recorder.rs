@@ -32,6 +32,11 @@ const FIELD_CHUNK_BYTES: usize = 1 << 20;
 /// The results file of one run. Create it with [`Recorder::create`], end it with
 /// [`Recorder::finish`]; a recorder dropped without `finish` leaves a valid file whose
 /// `status` attribute still reads "running".
+///
+/// While the recorder is alive HDF5 holds an exclusive lock on the file, so a second run cannot
+/// write it at the same time. To watch a live run, open the file read-only with
+/// `HDF5_USE_FILE_LOCKING=FALSE` in the reader's environment (checked with h5py): every record
+/// flushed so far is readable; a read that overlaps a write may fail and can be retried.
 pub struct Recorder {
     file: File,
     path: PathBuf,
