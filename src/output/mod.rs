@@ -25,6 +25,25 @@
 //! /<group>/<name>         (N, len) f64, from [`Recorder::append_series`]
 //! ```
 //!
+//! A run uses it like this:
+//!
+//! ```no_run
+//! # #[cfg(feature = "hdf5")]
+//! # fn main() -> Result<(), ciliasim::output::OutputError> {
+//! use ciliasim::output::{Diagnostics, FieldGeometry, Recorder, RunMetadata};
+//! let geometry = FieldGeometry { size: [64, 32, 16], origin: [0.5; 3], spacing: 1.0 };
+//! let mut rec = Recorder::create("run.h5".as_ref(), &RunMetadata::default(), &geometry)?;
+//! let (density, velocity) = (vec![1.0f32; 64 * 32 * 16], vec![[0.0f32; 3]; 64 * 32 * 16]);
+//! rec.append_diagnostics(&Diagnostics { step: 0, time: 0.0, mass: 1.0, momentum: [0.0; 3], max_speed: 0.0 })?;
+//! rec.write_snapshot(0, 0.0, &density, &velocity)?; // also rewrites run.xmf
+//! rec.append_series("tips", "cilium_0", &[0.0, 1.0, 2.0])?;
+//! rec.finish(1, 0.5, "completed")?;
+//! # Ok(())
+//! # }
+//! # #[cfg(not(feature = "hdf5"))]
+//! # fn main() {}
+//! ```
+//!
 //! Arrays are C order with x fastest, the order of the fluid grid (cell x + nx (y + ny z)).
 //! The scene text is a variable-length string attribute: its characters live in the file's
 //! global heap, not in the object header, so the 64 KiB header limit on attributes does not

@@ -329,7 +329,7 @@ impl Recorder {
     }
 
     /// Records how the run ended and closes the file. `status` is "completed", "interrupted"
-    /// or "failed: <reason>".
+    /// or "failed: ..." with the reason.
     pub fn finish(
         self,
         steps_done: u64,
