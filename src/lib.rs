@@ -7,5 +7,6 @@
 
 pub mod fluid;
 pub mod lattice;
+pub mod output;
 pub mod scene;
 pub mod sim;

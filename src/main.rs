@@ -1,1 +1,269 @@
-fn main() {}
+//! The `ciliasim` command line: run a scene, check it, list backends, benchmark.
+//!
+//! Only argument handling, progress and wiring live here; everything else is in the library.
+
+use anyhow::{Context, Result, bail};
+use ciliasim::scene::plan::BackendChoice;
+use ciliasim::scene::{Plan, SceneSource};
+use ciliasim::sim::{Simulation, open_backend};
+use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+#[derive(Parser)]
+#[command(name = "ciliasim", version, about = "Lattice Boltzmann / lattice spring simulator of actuated cilia")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run a scene (the embedded default scene when no file is given) and write HDF5 results.
+    Run {
+        /// Scene file (TOML); see configs/ for examples.
+        scene: Option<PathBuf>,
+        /// Fluid backend: cpu, gpu or auto (overrides [run] backend).
+        #[arg(long)]
+        backend: Option<String>,
+        /// Output HDF5 file (overrides [output] file).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Number of LB steps (overrides [run] steps).
+        #[arg(long)]
+        steps: Option<u64>,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Check a scene file and print the derived run parameters, without running it.
+    Check {
+        /// Scene file (TOML); the embedded default scene when omitted.
+        scene: Option<PathBuf>,
+    },
+    /// List the fluid backends and GPU adapters available on this machine.
+    Info,
+}
+
+fn main() -> Result<()> {
+    env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("warn")).init();
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Run { scene, backend, out, steps, quiet } => run(scene, backend, out, steps, quiet),
+        Command::Check { scene } => check(scene),
+        Command::Info => info(),
+    }
+}
+
+fn load(scene: &Option<PathBuf>) -> Result<SceneSource> {
+    Ok(match scene {
+        Some(p) => SceneSource::read(p)?,
+        None => SceneSource::default_scene(),
+    })
+}
+
+fn check(scene: Option<PathBuf>) -> Result<()> {
+    let src = load(&scene)?;
+    let plan = Plan::from_scene(&src)?;
+    let g = plan.layout.grid;
+    println!("scene      {} ({})", plan.name, src.origin);
+    println!("box        {:?} cells, periodic {:?}", plan.layout.size, plan.layout.periodic);
+    println!("lattice    {} x {} x {} = {} cells (solid layers included)", g.nx, g.ny, g.nz, g.cells());
+    println!("collision  {} (tau = {:.4}, viscosity = {:.6})", plan.collision.name(), plan.collision.tau(), plan.collision.viscosity());
+    println!("obstacles  {}", plan.shapes.len());
+    println!("steps      {}", plan.steps);
+    println!("output     {}", plan.output_file.display());
+    for w in &plan.warnings {
+        println!("warning    {w}");
+    }
+    Ok(())
+}
+
+fn info() -> Result<()> {
+    println!("backends:");
+    println!("  cpu   reference backend, f32 and f64, {} threads", rayon::current_num_threads());
+    match ciliasim::fluid::gpu::unavailable() {
+        e => println!("  gpu   {e}"),
+    }
+    Ok(())
+}
+
+fn run(scene: Option<PathBuf>, backend: Option<String>, out: Option<PathBuf>, steps: Option<u64>, quiet: bool) -> Result<()> {
+    let src = load(&scene)?;
+    let mut plan = Plan::from_scene(&src)?;
+    if let Some(n) = steps {
+        if n == 0 {
+            bail!("--steps must be positive");
+        }
+        plan.steps = n;
+    }
+    if let Some(o) = out {
+        plan.output_file = o;
+    }
+    let choice = match backend {
+        Some(b) => b.parse::<BackendChoice>().map_err(anyhow::Error::msg).context("--backend")?,
+        None => plan.backend,
+    };
+    for w in &plan.warnings {
+        eprintln!("warning: {w}");
+    }
+    let fluid = open_backend(&plan, choice).context("opening the fluid backend")?;
+    let mut sim = Simulation::new(plan.clone(), fluid);
+    let mut rec = output::open(&plan, &src, &sim)?;
+
+    let interrupted = Arc::new(AtomicBool::new(false));
+    {
+        let flag = interrupted.clone();
+        ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst)).context("installing the Ctrl-C handler")?;
+    }
+    let bar = if quiet { indicatif::ProgressBar::hidden() } else { indicatif::ProgressBar::new(plan.steps) };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} steps  {msg}  elapsed {elapsed}  left {eta}")
+            .expect("the progress template should be valid"),
+    );
+    let fluid_cells = plan.layout.grid.cells() as f64;
+    let start = Instant::now();
+    let mut status = String::from("completed");
+    let result = (|| -> Result<()> {
+        if plan.diagnostics_every > 0 {
+            let (d, _) = sim.diagnostics()?;
+            rec.diagnostics(&d)?;
+        }
+        while sim.step_count() < plan.steps {
+            if interrupted.load(Ordering::SeqCst) {
+                status = format!("interrupted at step {}", sim.step_count());
+                break;
+            }
+            sim.step()?;
+            let n = sim.step_count();
+            let last = n == plan.steps;
+            let diag_due = sim.due(plan.diagnostics_every);
+            let snap_due = plan.fields_every > 0 && (sim.due(plan.fields_every) || last);
+            if diag_due || sim.due(plan.check_every) || snap_due {
+                let (d, fields) = sim.diagnostics()?;
+                if diag_due {
+                    rec.diagnostics(&d)?;
+                }
+                if snap_due {
+                    rec.snapshot(n, &plan, &fields)?;
+                }
+            }
+            if n % 50 == 0 || last {
+                let secs = start.elapsed().as_secs_f64();
+                bar.set_position(n);
+                bar.set_message(format!("{:.1} MLUPS", fluid_cells * n as f64 / secs / 1e6));
+            }
+        }
+        Ok(())
+    })();
+    bar.finish_and_clear();
+    let secs = start.elapsed().as_secs_f64();
+    if let Err(e) = &result {
+        status = format!("failed: {e:#}");
+    }
+    rec.finish(sim.step_count(), secs, &status)?;
+    result?;
+    let n = sim.step_count();
+    eprintln!(
+        "{status}: {n} steps in {secs:.1} s ({:.1} MLUPS) on {}; results in {}",
+        fluid_cells * n as f64 / secs.max(1e-9) / 1e6,
+        sim.backend_description(),
+        plan.output_file.display()
+    );
+    if status.starts_with("interrupted") {
+        std::process::exit(130);
+    }
+    Ok(())
+}
+
+/// The glue between a run and the HDF5 recorder.
+mod output {
+    use super::*;
+    use ciliasim::fluid::Fields;
+    use ciliasim::output::{Diagnostics as Row, FieldGeometry, Recorder, RunMetadata};
+    use ciliasim::sim::Diagnostics;
+
+    pub struct Output {
+        recorder: Option<Recorder>,
+    }
+
+    pub fn open(plan: &Plan, src: &SceneSource, sim: &Simulation) -> Result<Output> {
+        let meta = RunMetadata {
+            version: env!("CARGO_PKG_VERSION").into(),
+            backend: sim.backend_description(),
+            precision: plan.precision.map(|p| p.name()).unwrap_or("f64").into(),
+            device: sim.backend_description(),
+            scene_name: plan.name.clone(),
+            scene_text: src.text.clone(),
+            started: chrono_like_now(),
+            command_line: std::env::args().collect::<Vec<_>>().join(" "),
+        };
+        let geometry = FieldGeometry { size: plan.layout.size, origin: [0.5; 3], spacing: 1.0 };
+        let recorder = Recorder::create(&plan.output_file, &meta, &geometry)
+            .with_context(|| format!("creating {}", plan.output_file.display()))?;
+        Ok(Output { recorder: Some(recorder) })
+    }
+
+    impl Output {
+        pub fn diagnostics(&mut self, d: &Diagnostics) -> Result<()> {
+            let r = self.recorder.as_mut().expect("the recorder should be open until finish");
+            r.append_diagnostics(&Row {
+                step: d.step,
+                time: d.step as f64,
+                mass: d.mass,
+                momentum: d.momentum,
+                max_speed: d.max_speed,
+            })?;
+            Ok(())
+        }
+
+        pub fn snapshot(&mut self, step: u64, plan: &Plan, fields: &Fields) -> Result<()> {
+            let size = plan.layout.size;
+            let mut density = Vec::with_capacity(size.iter().product());
+            let mut velocity = Vec::with_capacity(density.capacity());
+            for k in 0..size[2] {
+                for j in 0..size[1] {
+                    for i in 0..size[0] {
+                        let c = plan.layout.cell_of([i, j, k]);
+                        density.push(fields.density[c]);
+                        velocity.push(fields.velocity[c]);
+                    }
+                }
+            }
+            let r = self.recorder.as_mut().expect("the recorder should be open until finish");
+            r.write_snapshot(step, step as f64, &density, &velocity)?;
+            Ok(())
+        }
+
+        pub fn finish(&mut self, steps: u64, secs: f64, status: &str) -> Result<()> {
+            if let Some(r) = self.recorder.take() {
+                r.finish(steps, secs, status)?;
+            }
+            Ok(())
+        }
+    }
+
+    /// UTC time as ISO 8601, from the system clock (no time-zone database needed).
+    fn chrono_like_now() -> String {
+        let secs = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_secs())
+            .unwrap_or(0);
+        let days = secs / 86400;
+        let rem = secs % 86400;
+        // Civil-from-days (Howard Hinnant's algorithm).
+        let z = days as i64 + 719468;
+        let era = z.div_euclid(146097);
+        let doe = z - era * 146097;
+        let yoe = (doe - doe / 1460 + doe / 36524 - doe / 146096) / 365;
+        let y = yoe + era * 400;
+        let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+        let mp = (5 * doy + 2) / 153;
+        let d = doy - (153 * mp + 2) / 5 + 1;
+        let m = if mp < 10 { mp + 3 } else { mp - 9 };
+        let y = if m <= 2 { y + 1 } else { y };
+        format!("{y:04}-{m:02}-{d:02}T{:02}:{:02}:{:02}Z", rem / 3600, rem % 3600 / 60, rem % 60)
+    }
+}
