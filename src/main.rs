@@ -13,7 +13,11 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 #[derive(Parser)]
-#[command(name = "ciliasim", version, about = "Lattice Boltzmann / lattice spring simulator of actuated cilia")]
+#[command(
+    name = "ciliasim",
+    version,
+    about = "Lattice Boltzmann / lattice spring simulator of actuated cilia"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -51,7 +55,13 @@ fn main() -> Result<()> {
     env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("warn")).init();
     let cli = Cli::parse();
     match cli.command {
-        Command::Run { scene, backend, out, steps, quiet } => run(scene, backend, out, steps, quiet),
+        Command::Run {
+            scene,
+            backend,
+            out,
+            steps,
+            quiet,
+        } => run(scene, backend, out, steps, quiet),
         Command::Check { scene } => check(scene),
         Command::Info => info(),
     }
@@ -69,9 +79,23 @@ fn check(scene: Option<PathBuf>) -> Result<()> {
     let plan = Plan::from_scene(&src)?;
     let g = plan.layout.grid;
     println!("scene      {} ({})", plan.name, src.origin);
-    println!("box        {:?} cells, periodic {:?}", plan.layout.size, plan.layout.periodic);
-    println!("lattice    {} x {} x {} = {} cells (solid layers included)", g.nx, g.ny, g.nz, g.cells());
-    println!("collision  {} (tau = {:.4}, viscosity = {:.6})", plan.collision.name(), plan.collision.tau(), plan.collision.viscosity());
+    println!(
+        "box        {:?} cells, periodic {:?}",
+        plan.layout.size, plan.layout.periodic
+    );
+    println!(
+        "lattice    {} x {} x {} = {} cells (solid layers included)",
+        g.nx,
+        g.ny,
+        g.nz,
+        g.cells()
+    );
+    println!(
+        "collision  {} (tau = {:.4}, viscosity = {:.6})",
+        plan.collision.name(),
+        plan.collision.tau(),
+        plan.collision.viscosity()
+    );
     println!("obstacles  {}", plan.shapes.len());
     println!("steps      {}", plan.steps);
     println!("output     {}", plan.output_file.display());
@@ -83,14 +107,23 @@ fn check(scene: Option<PathBuf>) -> Result<()> {
 
 fn info() -> Result<()> {
     println!("backends:");
-    println!("  cpu   reference backend, f32 and f64, {} threads", rayon::current_num_threads());
+    println!(
+        "  cpu   reference backend, f32 and f64, {} threads",
+        rayon::current_num_threads()
+    );
     match ciliasim::fluid::gpu::unavailable() {
         e => println!("  gpu   {e}"),
     }
     Ok(())
 }
 
-fn run(scene: Option<PathBuf>, backend: Option<String>, out: Option<PathBuf>, steps: Option<u64>, quiet: bool) -> Result<()> {
+fn run(
+    scene: Option<PathBuf>,
+    backend: Option<String>,
+    out: Option<PathBuf>,
+    steps: Option<u64>,
+    quiet: bool,
+) -> Result<()> {
     let src = load(&scene)?;
     let mut plan = Plan::from_scene(&src)?;
     if let Some(n) = steps {
@@ -103,7 +136,10 @@ fn run(scene: Option<PathBuf>, backend: Option<String>, out: Option<PathBuf>, st
         plan.output_file = o;
     }
     let choice = match backend {
-        Some(b) => b.parse::<BackendChoice>().map_err(anyhow::Error::msg).context("--backend")?,
+        Some(b) => b
+            .parse::<BackendChoice>()
+            .map_err(anyhow::Error::msg)
+            .context("--backend")?,
         None => plan.backend,
     };
     for w in &plan.warnings {
@@ -116,12 +152,19 @@ fn run(scene: Option<PathBuf>, backend: Option<String>, out: Option<PathBuf>, st
     let interrupted = Arc::new(AtomicBool::new(false));
     {
         let flag = interrupted.clone();
-        ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst)).context("installing the Ctrl-C handler")?;
+        ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst))
+            .context("installing the Ctrl-C handler")?;
     }
-    let bar = if quiet { indicatif::ProgressBar::hidden() } else { indicatif::ProgressBar::new(plan.steps) };
+    let bar = if quiet {
+        indicatif::ProgressBar::hidden()
+    } else {
+        indicatif::ProgressBar::new(plan.steps)
+    };
     bar.set_style(
-        indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} steps  {msg}  elapsed {elapsed}  left {eta}")
-            .expect("the progress template should be valid"),
+        indicatif::ProgressStyle::with_template(
+            "{bar:40} {pos}/{len} steps  {msg}  elapsed {elapsed}  left {eta}",
+        )
+        .expect("the progress template should be valid"),
     );
     let fluid_cells = plan.layout.grid.cells() as f64;
     let start = Instant::now();
@@ -200,15 +243,24 @@ mod output {
             started: chrono_like_now(),
             command_line: std::env::args().collect::<Vec<_>>().join(" "),
         };
-        let geometry = FieldGeometry { size: plan.layout.size, origin: [0.5; 3], spacing: 1.0 };
+        let geometry = FieldGeometry {
+            size: plan.layout.size,
+            origin: [0.5; 3],
+            spacing: 1.0,
+        };
         let recorder = Recorder::create(&plan.output_file, &meta, &geometry)
             .with_context(|| format!("creating {}", plan.output_file.display()))?;
-        Ok(Output { recorder: Some(recorder) })
+        Ok(Output {
+            recorder: Some(recorder),
+        })
     }
 
     impl Output {
         pub fn diagnostics(&mut self, d: &Diagnostics) -> Result<()> {
-            let r = self.recorder.as_mut().expect("the recorder should be open until finish");
+            let r = self
+                .recorder
+                .as_mut()
+                .expect("the recorder should be open until finish");
             r.append_diagnostics(&Row {
                 step: d.step,
                 time: d.step as f64,
@@ -232,7 +284,10 @@ mod output {
                     }
                 }
             }
-            let r = self.recorder.as_mut().expect("the recorder should be open until finish");
+            let r = self
+                .recorder
+                .as_mut()
+                .expect("the recorder should be open until finish");
             r.write_snapshot(step, step as f64, &density, &velocity)?;
             Ok(())
         }
@@ -264,6 +319,11 @@ mod output {
         let d = doy - (153 * mp + 2) / 5 + 1;
         let m = if mp < 10 { mp + 3 } else { mp - 9 };
         let y = if m <= 2 { y + 1 } else { y };
-        format!("{y:04}-{m:02}-{d:02}T{:02}:{:02}:{:02}Z", rem / 3600, rem % 3600 / 60, rem % 60)
+        format!(
+            "{y:04}-{m:02}-{d:02}T{:02}:{:02}:{:02}Z",
+            rem / 3600,
+            rem % 3600 / 60,
+            rem % 60
+        )
     }
 }

@@ -88,11 +88,11 @@ max_speed = 0.2
     let mut failure = None;
     for _ in 0..2000 {
         sim.step().expect("the fluid step itself does not fail");
-        if sim.due(10) {
-            if let Err(e) = sim.diagnostics() {
-                failure = Some(e);
-                break;
-            }
+        if sim.due(10)
+            && let Err(e) = sim.diagnostics()
+        {
+            failure = Some(e);
+            break;
         }
     }
     match failure {

@@ -9,6 +9,7 @@
 //! - Ladd: the thesis's linearised operator (eqs. 14-15): shear eigenvalue lambda and bulk eigenvalue
 //!   lambda_v act on the traceless and trace parts of the non-equilibrium stress; kinetic (ghost) modes
 //!   are relaxed fully, so the post-collision state is rebuilt from rho, j and Pi alone.
+//!
 //! This module holds no kernel code: the CPU twins are in `fluid::cpu::collide`, the WGSL ones in
 //! shaders/.
 

@@ -219,7 +219,7 @@ impl Plan {
             let value = if key == tau_key {
                 tau_value.clone()
             } else {
-                format!("{reason}")
+                reason.to_string()
             };
             return Err(invalid(
                 key,
@@ -311,7 +311,7 @@ impl Plan {
         for o in &s.obstacles {
             let shape = match *o {
                 ObstacleConfig::Sphere { center, radius } => {
-                    if !(radius > 0.0) {
+                    if radius.is_nan() || radius <= 0.0 {
                         return Err(invalid(
                             "obstacle.radius",
                             radius.to_string(),
@@ -325,14 +325,14 @@ impl Plan {
                     axis,
                     radius,
                 } => {
-                    if !(radius > 0.0) {
+                    if radius.is_nan() || radius <= 0.0 {
                         return Err(invalid(
                             "obstacle.radius",
                             radius.to_string(),
                             "a positive radius",
                         ));
                     }
-                    if !(norm(axis) > 0.0) {
+                    if norm(axis).is_nan() || norm(axis) == 0.0 {
                         return Err(invalid(
                             "obstacle.axis",
                             format!("{axis:?}"),
@@ -346,7 +346,7 @@ impl Plan {
                     }
                 }
                 ObstacleConfig::Plane { point, normal } => {
-                    if !(norm(normal) > 0.0) {
+                    if norm(normal).is_nan() || norm(normal) == 0.0 {
                         return Err(invalid(
                             "obstacle.normal",
                             format!("{normal:?}"),
@@ -462,8 +462,10 @@ impl Plan {
         let cells = layout.grid.cells();
         let value_bytes = precision.unwrap_or(Precision::F64).bytes() as u64;
         let needed = cells as u64 * (2 * Q as u64 * value_bytes + FIELD_BYTES_PER_CELL);
-        if let Some(avail) = available_memory() {
-            if needed > avail {
+        if let Some(avail) = available_memory()
+            && needed > avail
+        {
+            {
                 return Err(SceneError::TooLarge {
                     file,
                     cells,

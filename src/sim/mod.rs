@@ -148,7 +148,7 @@ impl Simulation {
 
     /// Whether this step is due for diagnostics, a stability check, or a snapshot.
     pub fn due(&self, every: u64) -> bool {
-        every > 0 && self.step % every == 0
+        every > 0 && self.step.is_multiple_of(every)
     }
 
     /// Density and velocity of every cell after the last step.

@@ -29,16 +29,15 @@ pub fn bounce_back_links<T: Real>(
 ) {
     let n = grid.cells();
     assert_eq!(forces.len(), links.len(), "one force slot per link");
-    let ptr = SharedMut(g.as_mut_ptr());
+    let ptr = SharedMut::new(g.as_mut_ptr());
     links
         .par_iter()
         .zip(forces.par_iter_mut())
         .for_each(|(link, force)| {
-            let ptr = ptr;
             // SAFETY: links read only fluid cells and write only slot k of their own solid target, and
             // no two links share a (target, k) pair (x_f = target - c_i is unique), so reads and
             // writes never alias.
-            let read = |i: usize, cell: u32| unsafe { *ptr.0.add(i * n + cell as usize) };
+            let read = |i: usize, cell: u32| unsafe { *ptr.get().add(i * n + cell as usize) };
             let c = link.cell;
             let i = link.dir as usize;
             let k = OPPOSITE[i];
@@ -74,7 +73,7 @@ pub fn bounce_back_links<T: Real>(
                     - T::of(3.0) * w * rho * cu / q
             };
             // SAFETY: see above; the target slot is owned by this link alone.
-            unsafe { *ptr.0.add(k * n + link.target as usize) = reflected };
+            unsafe { *ptr.get().add(k * n + link.target as usize) = reflected };
             // Momentum carried into the wall by g_i* and back out by the reflected population; see the
             // module comment for why the ambient term is at rho_0 and so drops out of the deviations.
             let m = (gi + reflected).as_f64();

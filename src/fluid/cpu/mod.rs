@@ -213,7 +213,17 @@ pub fn rest_population(i: usize, rho0: f64) -> f64 {
 
 /// A raw pointer that rayon workers may share to write disjoint elements of one buffer.
 #[derive(Clone, Copy)]
-pub(crate) struct SharedMut<T>(pub(crate) *mut T);
+pub(crate) struct SharedMut<T>(*mut T);
+
+impl<T> SharedMut<T> {
+    pub(crate) fn new(p: *mut T) -> Self {
+        Self(p)
+    }
+    /// The pointer; a method, so that closures capture the whole (Sync) wrapper, not the field.
+    pub(crate) fn get(&self) -> *mut T {
+        self.0
+    }
+}
 // SAFETY: every user writes only elements no other worker touches in the same parallel region.
 unsafe impl<T: Send> Send for SharedMut<T> {}
 unsafe impl<T: Send> Sync for SharedMut<T> {}

@@ -31,9 +31,8 @@ pub fn stream_collide<T: Real>(
         Q * n,
         "destination lattice should hold 19 populations per cell"
     );
-    let out = SharedMut(dst.as_mut_ptr());
+    let out = SharedMut::new(dst.as_mut_ptr());
     (0..ny * nz).into_par_iter().for_each(|row| {
-        let out = out;
         let y = row % ny;
         let z = row / ny;
         // Row start of the source of each direction, wrapped periodically in y and z.
@@ -73,7 +72,7 @@ pub fn stream_collide<T: Real>(
             collide(&mut g, relax, rho0, force);
             for (i, v) in g.iter().enumerate() {
                 // SAFETY: each cell index is written by exactly one row task.
-                unsafe { *out.0.add(i * n + cell) = *v };
+                unsafe { *out.get().add(i * n + cell) = *v };
             }
         }
     });
