@@ -111,9 +111,7 @@ fn info() -> Result<()> {
         "  cpu   reference backend, f32 and f64, {} threads",
         rayon::current_num_threads()
     );
-    match ciliasim::fluid::gpu::unavailable() {
-        e => println!("  gpu   {e}"),
-    }
+    println!("  gpu   {}", ciliasim::fluid::gpu::unavailable());
     Ok(())
 }
 
@@ -193,7 +191,7 @@ fn run(
                     rec.snapshot(n, &plan, &fields)?;
                 }
             }
-            if n % 50 == 0 || last {
+            if n.is_multiple_of(50) || last {
                 let secs = start.elapsed().as_secs_f64();
                 bar.set_position(n);
                 bar.set_message(format!("{:.1} MLUPS", fluid_cells * n as f64 / secs / 1e6));
