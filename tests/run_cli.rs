@@ -1,0 +1,166 @@
+//! End-to-end runs of the `ciliasim` binary: the HDF5 file of a run reopens with the stated
+//! shapes and values, bad input exits with a message and no panic, and an interrupted run leaves a
+//! readable file that says so.
+#![cfg(feature = "hdf5")]
+
+use hdf5::types::VarLenUnicode;
+use std::path::Path;
+use std::process::{Command, Stdio};
+
+const BIN: &str = env!("CARGO_BIN_EXE_ciliasim");
+
+/// Couette flow between a wall at rest (y = 0) and one moving at U = 1/128 (y = H = 8); 1/128 is
+/// exact in f32, so the wall speed reaches the kernels unrounded.
+const COUETTE: &str = r#"
+name = "couette"
+[domain]
+size = [4, 8, 4]
+[fluid]
+tau = 1.0
+collision = "bgk"
+[[wall]]
+face = "y+"
+velocity = [0.0078125, 0.0, 0.0]
+[run]
+steps = 3000
+backend = "cpu"
+[output]
+every = 100
+fields_every = 1500
+"#;
+
+fn string_attr(file: &hdf5::File, name: &str) -> String {
+    let v: VarLenUnicode = file
+        .attr(name)
+        .expect("attribute exists")
+        .read_scalar()
+        .expect("a string");
+    v.as_str().to_string()
+}
+
+#[test]
+fn a_couette_run_writes_a_file_with_the_stated_layout_and_the_linear_profile() {
+    let dir = tempfile::tempdir().expect("temporary directory");
+    let scene = dir.path().join("couette.toml");
+    std::fs::write(&scene, COUETTE).expect("write scene");
+    let out = dir.path().join("couette.h5");
+    let status = Command::new(BIN)
+        .args([
+            "run",
+            scene.to_str().expect("utf-8 path"),
+            "--quiet",
+            "--out",
+            out.to_str().expect("utf-8"),
+        ])
+        .status()
+        .expect("the binary runs");
+    assert!(status.success());
+
+    let file = hdf5::File::open(&out).expect("the results file reopens");
+    assert_eq!(string_attr(&file, "status"), "completed");
+    assert_eq!(string_attr(&file, "scene_text"), COUETTE);
+    assert_eq!(string_attr(&file, "precision"), "f64");
+    // Diagnostics at steps 0, 100, ..., 3000.
+    let steps: Vec<u64> = file
+        .dataset("diagnostics/step")
+        .expect("steps")
+        .read_raw()
+        .expect("read");
+    assert_eq!(steps, (0..=30).map(|k| 100 * k).collect::<Vec<u64>>());
+    let momentum = file.dataset("diagnostics/momentum").expect("momentum");
+    assert_eq!(momentum.shape(), vec![31, 3]);
+    // Half-way bounce-back on moving walls conserves mass exactly (the wall term is odd in c_i).
+    let mass: Vec<f64> = file
+        .dataset("diagnostics/mass")
+        .expect("mass")
+        .read_raw()
+        .expect("read");
+    assert!(
+        mass.iter().all(|m| (m - mass[0]).abs() < 1e-10 * mass[0]),
+        "{mass:?}"
+    );
+
+    let v = file
+        .dataset("fields/step_00003000/velocity")
+        .expect("last snapshot");
+    assert_eq!(v.shape(), vec![4, 8, 4, 3]);
+    let u: Vec<f64> = v.read_raw().expect("velocity values");
+    // Steady Couette flow is linear, u = U y / H, and LB with half-way walls reproduces it exactly;
+    // after 3000 steps the slowest transient has decayed by exp(-nu pi^2 t / H^2) ~ e^-77.
+    for k in 0..4 {
+        for j in 0..8 {
+            for i in 0..4 {
+                let c = 3 * (i + 4 * (j + 8 * k));
+                let exact = 0.0078125 * (j as f64 + 0.5) / 8.0;
+                assert!(
+                    (u[c] - exact).abs() < 1e-12,
+                    "u_x at y = {}: {} vs {exact}",
+                    j as f64 + 0.5,
+                    u[c]
+                );
+                assert!(u[c + 1].abs() < 1e-12 && u[c + 2].abs() < 1e-12);
+            }
+        }
+    }
+    assert!(
+        Path::new(&out.with_extension("xmf")).exists(),
+        "the XDMF sidecar is written"
+    );
+}
+
+#[test]
+fn a_bad_scene_exits_with_an_error_that_names_the_key_and_does_not_panic() {
+    let dir = tempfile::tempdir().expect("temporary directory");
+    let scene = dir.path().join("bad.toml");
+    std::fs::write(&scene, "[domain]\nsize = [4, 4, 4]\n[fluid]\ntau = 0.4\n").expect("write");
+    let out = Command::new(BIN)
+        .args(["run", scene.to_str().expect("utf-8")])
+        .output()
+        .expect("runs");
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("bad.toml") && err.contains("fluid.tau"),
+        "{err}"
+    );
+    assert!(!err.contains("panicked"), "{err}");
+}
+
+#[test]
+fn an_interrupted_run_leaves_a_readable_file_that_says_where_it_stopped() {
+    let dir = tempfile::tempdir().expect("temporary directory");
+    let scene = dir.path().join("long.toml");
+    std::fs::write(&scene, COUETTE.replace("steps = 3000", "steps = 100000000")).expect("write");
+    let out = dir.path().join("long.h5");
+    let mut child = Command::new(BIN)
+        .args([
+            "run",
+            scene.to_str().expect("utf-8"),
+            "--quiet",
+            "--out",
+            out.to_str().expect("utf-8"),
+        ])
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("the binary starts");
+    std::thread::sleep(std::time::Duration::from_millis(1500));
+    let killed = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .expect("kill runs");
+    assert!(killed.success());
+    let status = child.wait().expect("the run ends");
+    assert_eq!(
+        status.code(),
+        Some(130),
+        "an interrupted run exits with 130"
+    );
+    let file = hdf5::File::open(&out).expect("the file of an interrupted run reopens");
+    let st = string_attr(&file, "status");
+    assert!(st.starts_with("interrupted at step"), "{st}");
+    let rows = file.dataset("diagnostics/step").expect("steps").shape()[0];
+    assert!(
+        rows >= 1,
+        "diagnostics recorded before the interrupt are kept"
+    );
+}
