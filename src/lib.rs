@@ -7,3 +7,5 @@
 
 pub mod fluid;
 pub mod lattice;
+pub mod solid;
+pub mod units;

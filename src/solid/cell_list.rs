@@ -1,0 +1,172 @@
+//! A cell list for short-range pair searches in the channel: periodic along the axes the box
+//! says, bounded along the others.
+//!
+//! Points are binned into cells at least one cutoff wide, so every pair closer than the cutoff
+//! lies in the same or adjacent cells; a search visits 27 cells instead of all points. Along a
+//! bounded axis points beyond the box are clamped into the edge cells, which keeps the search
+//! exact (clamping never separates two cells' indices by more than their distance). Separations
+//! along periodic axes use the minimum image, so the cutoff must be at most half the box there.
+//! The list stores indices only; it owns no positions and computes no forces.
+
+use glam::DVec3;
+
+use super::SolidError;
+
+/// Binned point indices over a box of `lengths`, periodic along the axes marked in `periodic`.
+#[derive(Clone, Debug)]
+pub struct CellList {
+    lengths: DVec3,
+    periodic: [bool; 3],
+    cutoff: f64,
+    dims: [usize; 3],
+    /// Start of each cell's entries in `entries`, plus one final end (counting sort).
+    cell_start: Vec<u32>,
+    entries: Vec<u32>,
+    cell_of: Vec<u32>,
+}
+
+impl CellList {
+    /// A list for searches within `cutoff` in the box [0, lengths) (periodic axes wrap).
+    pub fn new(lengths: [f64; 3], periodic: [bool; 3], cutoff: f64) -> Result<Self, SolidError> {
+        let invalid = |reason: String| SolidError::InvalidSpec {
+            what: "cell list",
+            reason,
+        };
+        if !(cutoff.is_finite() && cutoff > 0.0) {
+            return Err(invalid(format!("cutoff {cutoff} must be positive")));
+        }
+        let mut dims = [1; 3];
+        for a in 0..3 {
+            let l = lengths[a];
+            if !(l.is_finite() && l > 0.0) {
+                return Err(invalid(format!(
+                    "box length {l} along axis {a} must be positive"
+                )));
+            }
+            if periodic[a] && cutoff > 0.5 * l {
+                return Err(invalid(format!(
+                    "cutoff {cutoff} exceeds half the periodic box length {l} along axis {a}"
+                )));
+            }
+            dims[a] = ((l / cutoff).floor() as usize).max(1);
+        }
+        Ok(Self {
+            lengths: DVec3::from_array(lengths),
+            periodic,
+            cutoff,
+            dims,
+            cell_start: Vec::new(),
+            entries: Vec::new(),
+            cell_of: Vec::new(),
+        })
+    }
+
+    pub fn cutoff(&self) -> f64 {
+        self.cutoff
+    }
+
+    fn cell_coord(&self, p: DVec3, a: usize) -> usize {
+        let n = self.dims[a];
+        let mut s = p[a] / self.lengths[a];
+        if self.periodic[a] {
+            s = s.rem_euclid(1.0);
+        }
+        ((s * n as f64).floor().max(0.0) as usize).min(n - 1)
+    }
+
+    fn cell_index(&self, c: [usize; 3]) -> usize {
+        c[0] + self.dims[0] * (c[1] + self.dims[1] * c[2])
+    }
+
+    /// Bins `points`; later searches refer to them by index.
+    pub fn rebuild(&mut self, points: &[DVec3]) {
+        let cells = self.dims.iter().product::<usize>();
+        self.cell_start.clear();
+        self.cell_start.resize(cells + 1, 0);
+        self.cell_of.clear();
+        for p in points {
+            let c = self.cell_index([0, 1, 2].map(|a| self.cell_coord(*p, a)));
+            self.cell_of.push(c as u32);
+            self.cell_start[c + 1] += 1;
+        }
+        for c in 0..cells {
+            self.cell_start[c + 1] += self.cell_start[c];
+        }
+        self.entries.clear();
+        self.entries.resize(points.len(), 0);
+        let mut fill = self.cell_start.clone();
+        for (i, &c) in self.cell_of.iter().enumerate() {
+            self.entries[fill[c as usize] as usize] = i as u32;
+            fill[c as usize] += 1;
+        }
+    }
+
+    /// The separation `from - to` by the minimum image along periodic axes.
+    pub fn separation(&self, from: DVec3, to: DVec3) -> DVec3 {
+        let mut d = from - to;
+        for a in 0..3 {
+            if self.periodic[a] {
+                d[a] -= self.lengths[a] * (d[a] / self.lengths[a]).round();
+            }
+        }
+        d
+    }
+
+    /// Calls `visit(j, d, r)` for every binned point j (of `points`, the slice given to
+    /// `rebuild`) with r = |d| < cutoff, where d = query - points[j] by the minimum image.
+    pub fn for_each_near(
+        &self,
+        points: &[DVec3],
+        query: DVec3,
+        mut visit: impl FnMut(usize, DVec3, f64),
+    ) {
+        let centre = [0, 1, 2].map(|a| self.cell_coord(query, a));
+        let mut near: [[usize; 3]; 3] = [[0; 3]; 3];
+        let mut count = [0usize; 3];
+        for a in 0..3 {
+            let n = self.dims[a] as i64;
+            for o in -1..=1_i64 {
+                let c = centre[a] as i64 + o;
+                let c = if self.periodic[a] {
+                    c.rem_euclid(n)
+                } else if c < 0 || c >= n {
+                    continue;
+                } else {
+                    c
+                } as usize;
+                // Fewer than three cells along an axis would visit one twice.
+                if !near[a][..count[a]].contains(&c) {
+                    near[a][count[a]] = c;
+                    count[a] += 1;
+                }
+            }
+        }
+        let cut2 = self.cutoff * self.cutoff;
+        for &cz in &near[2][..count[2]] {
+            for &cy in &near[1][..count[1]] {
+                for &cx in &near[0][..count[0]] {
+                    let c = self.cell_index([cx, cy, cz]);
+                    let range = self.cell_start[c] as usize..self.cell_start[c + 1] as usize;
+                    for &j in &self.entries[range] {
+                        let d = self.separation(query, points[j as usize]);
+                        let r2 = d.length_squared();
+                        if r2 < cut2 {
+                            visit(j as usize, d, r2.sqrt());
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// Every (i, j) with |a_i - b_j| < cutoff (minimum image), sorted; rebuilds on `b`.
+    pub fn pairs_within(&mut self, a: &[DVec3], b: &[DVec3]) -> Vec<(usize, usize)> {
+        self.rebuild(b);
+        let mut pairs = Vec::new();
+        for (i, &p) in a.iter().enumerate() {
+            self.for_each_near(b, p, |j, _, _| pairs.push((i, j)));
+        }
+        pairs.sort_unstable();
+        pairs
+    }
+}

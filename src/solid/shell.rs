@@ -1,0 +1,240 @@
+//! Shell particles: two concentric geodesic spheres of lattice-spring nodes joined by normal and
+//! diagonal springs (thesis section 3.8).
+//!
+//! Each sphere is an icosahedron subdivided `subdivisions` times (three give 642 nodes) with its
+//! vertices projected onto the sphere. Springs of constant k run along every surface edge of both
+//! spheres and between each inner node and its outer partner; diagonal springs of 2k/3 join each
+//! inner node to the outer neighbours of its partner (which also covers each outer node to the
+//! inner neighbours of its partner). The gap between the spheres defaults to the mean edge length
+//! of a sphere at the mid-surface radius, 1.40 for R = 10.
+//!
+//! Modulus. Treating the bilayer as a flat plate of thickness h = gap with edge length a = h, a
+//! uniform in-plane strain, relaxed through the thickness (plane stress), stores per node
+//! (k a^2/2)(2 sum_e s_e^2 + (2/3) sum_e (s_e + e_zz)^2 + e_zz^2) over the three edge directions
+//! e, with s_e the strain along e. Matching this to an isotropic plate with area sqrt(3) a^2 / 2
+//! per node gives Poisson ratio 1/4 and E = 5 k / (sqrt(3) h), so k = sqrt(3) h E / 5. Curvature,
+//! the shorter inner edges and the spread of edge lengths make the real network differ a little;
+//! tests/solid_shell.rs measures it. Masses: density times the shell volume, shared equally by all
+//! nodes. The shell has no fluid inside it here; the coupling decides what the interior holds.
+
+use std::collections::HashMap;
+
+use glam::DVec3;
+use serde::Deserialize;
+
+use super::{SolidError, SpringNetwork, Surface};
+
+/// What a scene says about a shell particle (lattice units).
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ShellSpec {
+    /// Outer radius R.
+    pub radius: f64,
+    /// Gap between the spheres; `None` takes the mean edge length at the mid-surface radius.
+    pub thickness: Option<f64>,
+    /// Young's modulus E of the shell material, through k = sqrt(3) h E / 5.
+    pub shell_modulus: f64,
+    pub density: f64,
+    /// Icosahedron subdivisions: 10 4^s + 2 nodes per sphere.
+    pub subdivisions: u32,
+}
+
+impl Default for ShellSpec {
+    /// The thesis's particle: R = 10, 642 nodes per sphere, E = 5/18, density 1.
+    fn default() -> Self {
+        Self {
+            radius: 10.0,
+            thickness: None,
+            shell_modulus: 5.0 / 18.0,
+            density: 1.0,
+            subdivisions: 3,
+        }
+    }
+}
+
+/// Spring constant k = sqrt(3) h E / 5 of the surface and normal springs (diagonals take 2k/3).
+pub fn shell_spring_constant(shell_modulus: f64, thickness: f64) -> f64 {
+    3.0_f64.sqrt() * thickness * shell_modulus / 5.0
+}
+
+/// One built shell particle. Nodes 0..n are the outer sphere, n..2n the inner one, with inner
+/// node n + i beneath outer node i.
+#[derive(Clone, Debug)]
+pub struct ShellParticle {
+    pub network: SpringNetwork,
+    /// The outer sphere's triangles, facing out.
+    pub surface: Surface,
+    pub nodes_per_sphere: usize,
+    pub radius: f64,
+    pub thickness: f64,
+    /// The k of surface and normal springs.
+    pub spring_constant: f64,
+}
+
+impl ShellParticle {
+    /// Indices of the outer sphere's nodes, the ones that touch fluid and take part in contact.
+    pub fn outer_nodes(&self) -> std::ops::Range<usize> {
+        0..self.nodes_per_sphere
+    }
+
+    /// Mean outer radius about the centre of mass.
+    pub fn mean_outer_radius(&self) -> f64 {
+        let c = self.network.center_of_mass();
+        let x = self.network.positions();
+        self.outer_nodes().map(|i| (x[i] - c).length()).sum::<f64>() / self.nodes_per_sphere as f64
+    }
+}
+
+/// Builds a shell particle centred at `center`.
+pub fn build_shell(spec: &ShellSpec, center: DVec3) -> Result<ShellParticle, SolidError> {
+    let invalid = |reason: String| SolidError::InvalidSpec {
+        what: "shell particle",
+        reason,
+    };
+    if !(spec.radius.is_finite() && spec.radius > 0.0) {
+        return Err(invalid(format!(
+            "radius = {} must be positive",
+            spec.radius
+        )));
+    }
+    if !(spec.shell_modulus.is_finite() && spec.shell_modulus > 0.0) {
+        return Err(invalid(format!(
+            "shell_modulus = {} must be positive",
+            spec.shell_modulus
+        )));
+    }
+    if !(spec.density.is_finite() && spec.density > 0.0) {
+        return Err(invalid(format!(
+            "density = {} must be positive",
+            spec.density
+        )));
+    }
+    if spec.subdivisions > 6 {
+        return Err(invalid(format!(
+            "subdivisions = {} is above 6 (40962 nodes)",
+            spec.subdivisions
+        )));
+    }
+    let (unit, triangles) = geodesic_sphere(spec.subdivisions);
+    let edges = edges_of(&triangles);
+    let unit_edge = edges
+        .iter()
+        .map(|&(a, b)| (unit[a as usize] - unit[b as usize]).length())
+        .sum::<f64>()
+        / edges.len() as f64;
+    // The gap equal to the mean edge length at the mid-surface radius R - h/2, the a = h of the
+    // modulus estimate: h = a_unit (R - h/2). For R = 10 and 642 nodes this is the thesis's 1.4.
+    let h = spec
+        .thickness
+        .unwrap_or(unit_edge * spec.radius / (1.0 + unit_edge / 2.0));
+    if !(h.is_finite() && h > 0.0 && h < spec.radius) {
+        return Err(invalid(format!(
+            "thickness = {h} must be positive and below the radius"
+        )));
+    }
+    let n = unit.len();
+    let k = shell_spring_constant(spec.shell_modulus, h);
+    let volume =
+        4.0 / 3.0 * std::f64::consts::PI * (spec.radius.powi(3) - (spec.radius - h).powi(3));
+    let mass = spec.density * volume / (2 * n) as f64;
+    let mut network = SpringNetwork::new();
+    for r in [spec.radius, spec.radius - h] {
+        for u in &unit {
+            network.add_node(center + *u * r, mass, false)?;
+        }
+    }
+    for &(a, b) in &edges {
+        let (a, b) = (a as usize, b as usize);
+        network.add_spring(a, b, k)?;
+        network.add_spring(n + a, n + b, k)?;
+        // Both diagonals of the quad between the two spheres over this edge.
+        network.add_spring(n + a, b, 2.0 * k / 3.0)?;
+        network.add_spring(n + b, a, 2.0 * k / 3.0)?;
+    }
+    for i in 0..n {
+        network.add_spring(i, n + i, k)?;
+    }
+    Ok(ShellParticle {
+        network,
+        surface: Surface::from_triangles(triangles),
+        nodes_per_sphere: n,
+        radius: spec.radius,
+        thickness: h,
+        spring_constant: k,
+    })
+}
+
+/// Unit-sphere vertices and outward triangles of an icosahedron subdivided `levels` times, each
+/// new midpoint projected onto the sphere.
+pub fn geodesic_sphere(levels: u32) -> (Vec<DVec3>, Vec<[u32; 3]>) {
+    let t = (1.0 + 5.0_f64.sqrt()) / 2.0;
+    let mut v: Vec<DVec3> = [
+        [-1.0, t, 0.0],
+        [1.0, t, 0.0],
+        [-1.0, -t, 0.0],
+        [1.0, -t, 0.0],
+        [0.0, -1.0, t],
+        [0.0, 1.0, t],
+        [0.0, -1.0, -t],
+        [0.0, 1.0, -t],
+        [t, 0.0, -1.0],
+        [t, 0.0, 1.0],
+        [-t, 0.0, -1.0],
+        [-t, 0.0, 1.0],
+    ]
+    .iter()
+    .map(|p| DVec3::from_array(*p).normalize())
+    .collect();
+    let mut f: Vec<[u32; 3]> = vec![
+        [0, 11, 5],
+        [0, 5, 1],
+        [0, 1, 7],
+        [0, 7, 10],
+        [0, 10, 11],
+        [1, 5, 9],
+        [5, 11, 4],
+        [11, 10, 2],
+        [10, 7, 6],
+        [7, 1, 8],
+        [3, 9, 4],
+        [3, 4, 2],
+        [3, 2, 6],
+        [3, 6, 8],
+        [3, 8, 9],
+        [4, 9, 5],
+        [2, 4, 11],
+        [6, 2, 10],
+        [8, 6, 7],
+        [9, 8, 1],
+    ];
+    for _ in 0..levels {
+        let mut mid: HashMap<(u32, u32), u32> = HashMap::new();
+        let mut midpoint = |a: u32, b: u32, v: &mut Vec<DVec3>| -> u32 {
+            *mid.entry((a.min(b), a.max(b))).or_insert_with(|| {
+                v.push(((v[a as usize] + v[b as usize]) * 0.5).normalize());
+                (v.len() - 1) as u32
+            })
+        };
+        let mut next = Vec::with_capacity(4 * f.len());
+        for [a, b, c] in f {
+            let ab = midpoint(a, b, &mut v);
+            let bc = midpoint(b, c, &mut v);
+            let ca = midpoint(c, a, &mut v);
+            next.extend([[a, ab, ca], [b, bc, ab], [c, ca, bc], [ab, bc, ca]]);
+        }
+        f = next;
+    }
+    (v, f)
+}
+
+/// Every edge of a triangle mesh once, as (smaller, larger) index pairs in a stable order.
+fn edges_of(triangles: &[[u32; 3]]) -> Vec<(u32, u32)> {
+    let mut e: Vec<(u32, u32)> = triangles
+        .iter()
+        .flat_map(|&[a, b, c]| [(a, b), (b, c), (c, a)])
+        .map(|(a, b)| (a.min(b), a.max(b)))
+        .collect();
+    e.sort_unstable();
+    e.dedup();
+    e
+}

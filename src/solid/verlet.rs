@@ -1,0 +1,160 @@
+//! Velocity-Verlet time integration of a spring network, and the substep count that keeps it
+//! stable.
+//!
+//! The stepper calls [`SpringNetwork::substep`] n times per fluid step (the LB step is 1, so the
+//! substep is 1/n) with the external force of every node: fluid, actuation and contact, which the
+//! caller assembles. When external forces depend on the positions of several bodies (contact),
+//! the caller splits the substep into [`SpringNetwork::kick_drift`] for every body, then the force
+//! evaluation at the new positions, then [`SpringNetwork::force_kick`], which keeps the scheme
+//! symplectic for conservative forces. This file does not compute any external force.
+
+use glam::DVec3;
+
+use super::{SolidError, SpringNetwork};
+
+/// Fraction of the Verlet stability limit used by default. The bound of
+/// [`stability_time_step`] already overestimates the highest frequency; the further factor keeps
+/// omega_max dt <= 1, where Verlet's frequency error on the fastest mode is under 5 % and its
+/// energy error bounded, and leaves room for the extra stiffness of contact and of
+/// fluid forces that are held fixed through a fluid step.
+pub const VERLET_SAFETY: f64 = 0.5;
+
+impl SpringNetwork {
+    /// Re-evaluates the stored force at the current positions: springs plus `external` (or no
+    /// external force). Call it after building or editing a network, before the first substep.
+    pub fn refresh_forces(&mut self, external: Option<&[DVec3]>) -> Result<(), SolidError> {
+        if let Some(ext) = external {
+            self.check_len("external force", ext.len())?;
+        }
+        let mut forces = std::mem::take(&mut self.forces);
+        match external {
+            Some(ext) => forces.copy_from_slice(ext),
+            None => forces.iter_mut().for_each(|f| *f = DVec3::ZERO),
+        }
+        self.accumulate_spring_forces(&mut forces);
+        self.forces = forces;
+        Ok(())
+    }
+
+    /// First half of a substep: v += (dt/2) F/m with the stored force, then x += dt v.
+    /// Anchored nodes do not move.
+    pub fn kick_drift(&mut self, dt: f64) {
+        let half = 0.5 * dt;
+        for i in 0..self.positions.len() {
+            if self.anchored[i] {
+                continue;
+            }
+            self.velocities[i] += self.forces[i] * (half / self.masses[i]);
+            self.positions[i] += self.velocities[i] * dt;
+        }
+    }
+
+    /// Second half of a substep: the force at the new positions (springs plus `external`, one
+    /// entry per node, evaluated by the caller at these positions) is stored, then
+    /// v += (dt/2) F/m. Fails if a free node became non-finite, which is how a blow-up shows.
+    pub fn force_kick(&mut self, dt: f64, external: &[DVec3]) -> Result<(), SolidError> {
+        self.refresh_forces(Some(external))?;
+        let half = 0.5 * dt;
+        for i in 0..self.positions.len() {
+            if self.anchored[i] {
+                continue;
+            }
+            self.velocities[i] += self.forces[i] * (half / self.masses[i]);
+            if !(self.velocities[i].is_finite() && self.positions[i].is_finite()) {
+                return Err(SolidError::NonFinite { node: i });
+            }
+        }
+        Ok(())
+    }
+
+    /// One velocity-Verlet substep of length `dt` with `external` forces (one per node) held
+    /// for the second half-kick. For position-dependent external forces that couple bodies,
+    /// use `kick_drift` and `force_kick` separately (see the file comment).
+    pub fn substep(&mut self, dt: f64, external: &[DVec3]) -> Result<(), SolidError> {
+        self.check_len("external force", external.len())?;
+        self.kick_drift(dt);
+        self.force_kick(dt, external)
+    }
+}
+
+/// The largest stable Verlet time step of a network, 2 / omega_bound.
+///
+/// omega_bound^2 = max over free nodes of k_eff / m with k_eff = 2 sum_j k_ij (the node's
+/// coordination stiffness doubled). It bounds the highest eigenfrequency: each spring's energy
+/// k (n . (u_a - u_b))^2 / 2 is at most k (|u_a|^2 + |u_b|^2), so the mass-weighted stiffness has
+/// no eigenvalue above max_i 2 K_i / m_i. The bound holds for any deformed state too, since a
+/// spring's tangent stiffness k n n^T + k (1 - d0/|d|) (1 - n n^T) has norm at most k while no
+/// spring is compressed below half its rest length. Returns infinity for a network without springs on free nodes.
+pub fn stability_time_step(network: &SpringNetwork) -> f64 {
+    let k = network.coordination_stiffness();
+    let mut omega2 = 0.0_f64;
+    for i in 0..network.node_count() {
+        if !network.is_anchored(i) {
+            omega2 = omega2.max(2.0 * k[i] / network.masses()[i]);
+        }
+    }
+    if omega2 > 0.0 {
+        2.0 / omega2.sqrt()
+    } else {
+        f64::INFINITY
+    }
+}
+
+/// How many solid substeps one fluid step (length 1) takes, and their length.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SubstepPlan {
+    pub substeps: usize,
+    pub dt: f64,
+    /// The stability limit 2 / omega_bound of the stiffest network, for reports.
+    pub dt_limit: f64,
+}
+
+/// The substep count for a set of bodies: the smallest n with 1/n <= safety * dt_limit over all
+/// networks, or `fixed` when the caller sets it (it is then checked against the limit).
+///
+/// `safety` is a fraction in (0, 1]; [`VERLET_SAFETY`] is the default.
+pub fn substeps_for_stability(
+    networks: &[&SpringNetwork],
+    safety: f64,
+    fixed: Option<usize>,
+) -> Result<SubstepPlan, SolidError> {
+    if !(safety > 0.0 && safety <= 1.0) {
+        return Err(SolidError::InvalidSpec {
+            what: "substep safety factor",
+            reason: format!("{safety} must lie in (0, 1]"),
+        });
+    }
+    let dt_limit = networks
+        .iter()
+        .map(|n| stability_time_step(n))
+        .fold(f64::INFINITY, f64::min);
+    let substeps = match fixed {
+        Some(0) => {
+            return Err(SolidError::InvalidSpec {
+                what: "solid substeps",
+                reason: "must be at least 1".into(),
+            });
+        }
+        Some(n) => {
+            if 1.0 / n as f64 >= dt_limit {
+                return Err(SolidError::InvalidSpec {
+                    what: "solid substeps",
+                    reason: format!(
+                        "{n} substeps give dt = {:.4}, above the Verlet stability limit {dt_limit:.4}; \
+                         use at least {}",
+                        1.0 / n as f64,
+                        (1.0 / dt_limit).floor() as usize + 1
+                    ),
+                });
+            }
+            n
+        }
+        None if dt_limit.is_infinite() => 1,
+        None => (1.0 / (safety * dt_limit)).ceil().max(1.0) as usize,
+    };
+    Ok(SubstepPlan {
+        substeps,
+        dt: 1.0 / substeps as f64,
+        dt_limit,
+    })
+}
