@@ -196,7 +196,7 @@ fn first_two_bending_frequencies_match_euler_bernoulli_with_the_lattice_stiffnes
     let m1z = lowest_mode(
         &c.network,
         &shape(&|s| s * s, DVec3::Z),
-        &[m1.clone()],
+        std::slice::from_ref(&m1),
         iterations,
     )
     .expect("mode 1 in z");

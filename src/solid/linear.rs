@@ -85,13 +85,19 @@ pub fn lowest_mode(
     network.check_len("start vector", start.len())?;
     let m = network.masses();
     let n = network.node_count();
-    let mdot = |a: &[DVec3], b: &[DVec3]| -> f64 { (0..n).map(|i| m[i] * a[i].dot(b[i])).sum() };
+    let mdot = |a: &[DVec3], b: &[DVec3]| -> f64 {
+        a.iter()
+            .zip(b)
+            .zip(m)
+            .map(|((x, y), m)| m * x.dot(*y))
+            .sum()
+    };
     let mut u = start.to_vec();
     let project = |u: &mut Vec<DVec3>| {
         for mode in deflate {
             let c = mdot(u, &mode.shape);
-            for i in 0..n {
-                u[i] -= mode.shape[i] * c;
+            for (x, s) in u.iter_mut().zip(&mode.shape) {
+                *x -= *s * c;
             }
         }
         let norm = mdot(u, u).sqrt();

@@ -87,12 +87,10 @@ impl SpringNetwork {
 /// spring is compressed below half its rest length. Returns infinity for a network without springs on free nodes.
 pub fn stability_time_step(network: &SpringNetwork) -> f64 {
     let k = network.coordination_stiffness();
-    let mut omega2 = 0.0_f64;
-    for i in 0..network.node_count() {
-        if !network.is_anchored(i) {
-            omega2 = omega2.max(2.0 * k[i] / network.masses()[i]);
-        }
-    }
+    let omega2 = (0..network.node_count())
+        .filter(|&i| !network.is_anchored(i))
+        .map(|i| 2.0 * k[i] / network.masses()[i])
+        .fold(0.0_f64, f64::max);
     if omega2 > 0.0 {
         2.0 / omega2.sqrt()
     } else {
