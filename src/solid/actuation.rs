@@ -107,3 +107,54 @@ impl TipActuation {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The thesis's deposition drive: Sp = 3, A = 1 on the L = 40, b = 4, E = 1 cilium in the
+    /// nu = 1/6 fluid gives a = 0.040 and omega = 3.22e-4 (experiments.md, to its 3 digits).
+    #[test]
+    fn deposition_drive_has_the_worked_amplitude_and_frequency() {
+        let beam = BeamProperties {
+            youngs_modulus: 1.0,
+            width: 4.0,
+            length: 40.0,
+        };
+        let drive =
+            TipActuation::from_dimensionless(3.0, 1.0, &beam, 1.0 / 6.0, 1.0, DVec3::X * 2.0)
+                .expect("valid drive");
+        assert!((drive.amplitude() - 0.040).abs() < 0.0005);
+        assert!((drive.angular_frequency() - 3.22e-4).abs() < 0.005e-4);
+        assert_eq!(drive.direction(), DVec3::X);
+    }
+
+    /// The tip nodes share the force equally and their sum is exactly a cos(omega t) along the
+    /// direction (rounding only).
+    #[test]
+    fn tip_nodes_share_the_force_and_sum_to_a_cos_omega_t() {
+        let drive = TipActuation::new(0.2, 1e-3, DVec3::new(0.0, 0.0, -1.0)).expect("valid drive");
+        let tips: Vec<u32> = (3..19).collect();
+        for t in [0.0, 500.0, 1234.5, 3141.6] {
+            let mut forces = vec![DVec3::ZERO; 20];
+            drive.add_tip_forces(t, &tips, &mut forces);
+            let total: DVec3 = forces.iter().sum();
+            let expected = DVec3::new(0.0, 0.0, -0.2 * (1e-3 * t).cos());
+            assert!((total - expected).length() < 1e-15);
+            assert!(
+                forces[..3]
+                    .iter()
+                    .chain(&forces[19..])
+                    .all(|f| *f == DVec3::ZERO)
+            );
+            assert!(
+                tips.iter()
+                    .all(|&i| (forces[i as usize] - expected / 16.0).length() < 1e-16)
+            );
+        }
+        assert!(
+            TipActuation::new(0.2, 1e-3, DVec3::ZERO).is_err(),
+            "a direction needs a length"
+        );
+    }
+}
