@@ -3,7 +3,8 @@
 
 use ciliasim::solid::linear::{Mode, lowest_mode, solve_static};
 use ciliasim::solid::{
-    Cilium, CiliumSpec, RelaxOptions, SquarePattern, build_cilia_array, build_cilium, relax_static,
+    Cilium, CiliumSpec, RelaxOptions, SquarePattern, SurfaceWeighting, build_cilia_array,
+    build_cilium, relax_static,
 };
 use ciliasim::units::{BeamProperties, force_from_dimensionless_amplitude};
 use glam::DVec3;
@@ -116,8 +117,13 @@ fn tilted_cilium_leans_toward_plus_x_by_its_angle_and_arrays_follow_the_pattern(
 /// Linear tip deflection under a tip force, relative to F L^3 / (3 E I) with I = b^4 / 12 for
 /// the same L = 40 and b = 4 resolved by `across` nodes (dx = b / (across - 1)).
 fn deflection_ratio(across: usize) -> f64 {
+    deflection_ratio_weighted(across, SurfaceWeighting::Uniform)
+}
+
+fn deflection_ratio_weighted(across: usize, surface_weighting: SurfaceWeighting) -> f64 {
     let spec = CiliumSpec {
         node_spacing: 4.0 / (across - 1) as f64,
+        surface_weighting,
         ..Default::default()
     };
     let c = build_cilium(&spec, DVec3::ZERO).expect("cilium builds");
@@ -151,6 +157,36 @@ fn static_tip_deflection_approaches_beam_theory_as_the_section_is_resolved() {
     let excess = |r: f64| 1.0 / r - 1.0;
     assert!(measured.windows(2).all(|w| excess(w[1].1) < excess(w[0].1)));
     assert!(excess(measured[2].1) * 5.0 < excess(measured[0].1) * 2.0 * 1.05);
+}
+
+/// With springs and masses weighted by the cells that share them, the block is an assembly of
+/// identical cubic cells whose outer nodes bound the beam, and the deflection converges to beam
+/// theory at second order: measured ratios 0.812, 0.905, 0.964 for 3, 4, 6 nodes across, so
+/// (n - 1)^2 (1 - ratio) = 0.75, 0.86, 0.90. The mass is then exactly rho b^2 L. Same 1 % band
+/// as above on the recorded values.
+#[test]
+fn cell_shared_weighting_converges_to_beam_theory_at_second_order() {
+    let measured: Vec<(usize, f64)> = [3, 4, 6]
+        .into_iter()
+        .map(|n| {
+            (
+                n,
+                deflection_ratio_weighted(n, SurfaceWeighting::CellShared),
+            )
+        })
+        .collect();
+    for (n, r) in &measured {
+        println!("cell-shared, {n} nodes across: deflection / (F L^3 / 3 E I) = {r:.4}");
+    }
+    for ((_, expected), (n, r)) in [(3, 0.812), (4, 0.905), (6, 0.964)].iter().zip(&measured) {
+        assert!((r / expected - 1.0).abs() < 0.01, "{n} across: {r}");
+    }
+    let spec = CiliumSpec {
+        surface_weighting: SurfaceWeighting::CellShared,
+        ..Default::default()
+    };
+    let c = build_cilium(&spec, DVec3::ZERO).expect("cilium builds");
+    assert!((c.network.total_mass() / (16.0 * 40.0) - 1.0).abs() < 1e-12);
 }
 
 /// Roots of the cantilever with a tip point mass of ratio r = M_tip / (mu L):

@@ -2,14 +2,21 @@
 //! ratio 1/4 (thesis eq. 27 with c = 0), measured on a block built by the library.
 
 use ciliasim::solid::lattice_block::lattice_spring_constant;
-use ciliasim::solid::{LatticeBlock, build_lattice_block};
+use ciliasim::solid::{LatticeBlock, SurfaceWeighting, build_lattice_block};
 use glam::{DMat3, DVec3};
 
 const DX: f64 = 4.0 / 3.0;
 const E: f64 = 1.0;
 
 fn block() -> LatticeBlock {
-    build_lattice_block([5, 5, 5], DX, lattice_spring_constant(E, DX), 1.0).expect("block")
+    build_lattice_block(
+        [5, 5, 5],
+        DX,
+        lattice_spring_constant(E, DX),
+        1.0,
+        SurfaceWeighting::Uniform,
+    )
+    .expect("block")
 }
 
 /// Stress at the centre node of the block under the affine displacement gradient `grad`

@@ -12,7 +12,7 @@
 use glam::DVec3;
 use serde::Deserialize;
 
-use super::lattice_block::{build_lattice_block, lattice_spring_constant};
+use super::lattice_block::{SurfaceWeighting, build_lattice_block, lattice_spring_constant};
 use super::{SolidError, SpringNetwork, Surface};
 
 /// What a scene says about its cilia (lattice units).
@@ -27,10 +27,13 @@ pub struct CiliumSpec {
     pub node_spacing: f64,
     /// Young's modulus E; the spring constant is k = 2 E dx / 5.
     pub youngs_modulus: f64,
-    /// Solid density rho_s; every node carries rho_s dx^3 (thesis section 3.7).
+    /// Solid density rho_s; a node carries rho_s dx^3 (thesis section 3.7).
     pub density: f64,
     /// Tilt from the wall normal toward +x, in degrees.
     pub tilt_deg: f64,
+    /// Weighting of surface springs and masses; `uniform` is the thesis's model, about twice as
+    /// stiff in bending as E b^4 / 12 at 4 nodes across (see tests/solid_cilium.rs).
+    pub surface_weighting: SurfaceWeighting,
 }
 
 impl Default for CiliumSpec {
@@ -43,6 +46,7 @@ impl Default for CiliumSpec {
             youngs_modulus: 1.0,
             density: 1.0,
             tilt_deg: 0.0,
+            surface_weighting: SurfaceWeighting::Uniform,
         }
     }
 }
@@ -77,7 +81,7 @@ impl CiliumSpec {
         lattice_spring_constant(self.youngs_modulus, self.node_spacing)
     }
 
-    /// Mass rho_s dx^3 of every node.
+    /// Mass rho_s dx^3 of a bulk node (every node with uniform weighting).
     pub fn node_mass(&self) -> f64 {
         self.density * self.node_spacing.powi(3)
     }
@@ -166,6 +170,7 @@ pub fn build_cilium(spec: &CiliumSpec, base_center: DVec3) -> Result<Cilium, Sol
         dx,
         spec.spring_constant(),
         spec.node_mass(),
+        spec.surface_weighting,
     )?;
     let half = (across - 1) as f64 * dx / 2.0;
     let (sin, cos) = spec.tilt_deg.to_radians().sin_cos();

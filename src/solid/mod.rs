@@ -25,7 +25,7 @@ pub use actuation::TipActuation;
 pub use cell_list::CellList;
 pub use cilium::{Cilium, CiliumSpec, SquarePattern, build_cilia_array, build_cilium};
 pub use contact::{ChannelWalls, MorseContact};
-pub use lattice_block::{LatticeBlock, build_lattice_block};
+pub use lattice_block::{LatticeBlock, SurfaceWeighting, build_lattice_block};
 pub use network::{Spring, SpringNetwork};
 pub use relax::{RelaxOptions, RelaxReport, relax_static};
 pub use shell::{ShellParticle, ShellSpec, build_shell};
