@@ -358,3 +358,24 @@ fn elastica_tip(alpha: f64) -> (f64, f64) {
     let (_, x, y) = shoot(0.5 * (lo + hi));
     (x, y)
 }
+
+/// Specs are plain data for the scene file: missing keys take the thesis's values, unknown keys
+/// are refused so that a typo cannot silently fall back to a default.
+#[test]
+fn cilium_spec_reads_from_toml_with_defaults_and_refuses_unknown_keys() {
+    let spec: CiliumSpec = toml::from_str("tilt_deg = 45.0\nsurface_weighting = \"cell_shared\"")
+        .expect("valid spec parses");
+    assert_eq!(spec.tilt_deg, 45.0);
+    assert_eq!(spec.surface_weighting, SurfaceWeighting::CellShared);
+    assert_eq!(spec.length, 40.0);
+    assert!(toml::from_str::<CiliumSpec>("lenght = 40.0").is_err());
+    let shell: ciliasim::solid::ShellSpec =
+        toml::from_str("radius = 8.0").expect("shell spec parses");
+    assert_eq!(
+        (shell.radius, shell.subdivisions, shell.thickness),
+        (8.0, 3, None)
+    );
+    let morse: ciliasim::solid::MorseContact =
+        toml::from_str("epsilon = 0.01").expect("morse parses");
+    assert_eq!((morse.r0, morse.epsilon), (1.8, 0.01));
+}
