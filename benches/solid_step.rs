@@ -127,13 +127,15 @@ impl DepositionSolids {
         self.particle_forces.clear();
         self.particle_forces
             .resize(self.particle_points.len(), DVec3::ZERO);
-        self.contact.add_pair_forces(
-            &mut self.cells,
-            &self.particle_points,
-            &self.cilium_points,
-            &mut self.particle_forces,
-            &mut self.cilium_forces,
-        );
+        self.contact
+            .add_pair_forces(
+                &mut self.cells,
+                &self.particle_points,
+                &self.cilium_points,
+                &mut self.particle_forces,
+                &mut self.cilium_forces,
+            )
+            .expect("contact buffers match");
         self.contact.add_wall_forces(
             &self.walls,
             &self.particle_points,

@@ -67,7 +67,9 @@ fn contact_forces_are_minus_the_gradient_of_the_contact_energy() {
         fa.iter_mut()
             .chain(fb.iter_mut())
             .for_each(|f| *f = DVec3::ZERO);
-        m.add_pair_forces(cells, a, b, fa, fb) + m.add_wall_forces(&walls, a, fa)
+        m.add_pair_forces(cells, a, b, fa, fb)
+            .expect("buffers match")
+            + m.add_wall_forces(&walls, a, fa)
     };
     let (mut fa, mut fb) = (vec![DVec3::ZERO; a.len()], vec![DVec3::ZERO; b.len()]);
     let e0 = energy(&mut cells, &a, &b, &mut fa, &mut fb);
@@ -176,5 +178,18 @@ fn cell_list_finds_exactly_the_pairs_of_an_all_pairs_search() {
     assert!(
         CellList::new([3.0, 10.0, 10.0], PERIODIC, 1.8).is_err(),
         "cutoff above half the period"
+    );
+}
+
+/// A cell list narrower than the contact range would miss pairs silently, so it is refused.
+#[test]
+fn contact_refuses_a_cell_list_narrower_than_its_range() {
+    let m = MorseContact::default();
+    let mut cells = CellList::new(BOX, PERIODIC, 1.0).expect("cell list");
+    let a = [DVec3::ONE];
+    let mut f = [DVec3::ZERO];
+    assert!(
+        m.add_pair_forces(&mut cells, &a, &a, &mut f.clone(), &mut f)
+            .is_err()
     );
 }

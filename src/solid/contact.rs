@@ -10,7 +10,7 @@
 use glam::DVec3;
 use serde::Deserialize;
 
-use super::CellList;
+use super::{CellList, SolidError};
 
 /// The repulsive Morse potential of the thesis: r0 = 1.8, eps = 0.005, kappa = 1 by default.
 #[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
@@ -62,8 +62,8 @@ impl MorseContact {
     }
 
     /// Adds the pair forces between the points `a` and `b` into `force_a` and `force_b`
-    /// (one entry per point) and returns the contact energy. `cells` is rebuilt on `b`; its
-    /// cutoff must be at least r0.
+    /// (one entry per point) and returns the contact energy. `cells` is rebuilt on `b`; a cell
+    /// list with a cutoff below r0 would miss contacts and is refused.
     pub fn add_pair_forces(
         &self,
         cells: &mut CellList,
@@ -71,11 +71,29 @@ impl MorseContact {
         b: &[DVec3],
         force_a: &mut [DVec3],
         force_b: &mut [DVec3],
-    ) -> f64 {
-        debug_assert!(
-            cells.cutoff() >= self.r0,
-            "cell list cutoff below the contact range"
-        );
+    ) -> Result<f64, SolidError> {
+        if cells.cutoff() < self.r0 {
+            return Err(SolidError::InvalidSpec {
+                what: "contact search",
+                reason: format!(
+                    "cell list cutoff {} is below the Morse range r0 = {}",
+                    cells.cutoff(),
+                    self.r0
+                ),
+            });
+        }
+        if force_a.len() != a.len() || force_b.len() != b.len() {
+            return Err(SolidError::InvalidSpec {
+                what: "contact force buffers",
+                reason: format!(
+                    "{} and {} entries for {} and {} points",
+                    force_a.len(),
+                    force_b.len(),
+                    a.len(),
+                    b.len()
+                ),
+            });
+        }
         cells.rebuild(b);
         let mut energy = 0.0;
         for (i, &p) in a.iter().enumerate() {
@@ -88,7 +106,7 @@ impl MorseContact {
                 }
             });
         }
-        energy
+        Ok(energy)
     }
 
     /// Adds the wall forces on the points `a` (distance to each wall plane as r) into `force_a`
