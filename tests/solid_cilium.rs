@@ -379,3 +379,81 @@ fn cilium_spec_reads_from_toml_with_defaults_and_refuses_unknown_keys() {
         toml::from_str("epsilon = 0.01").expect("morse parses");
     assert_eq!((morse.r0, morse.epsilon), (1.8, 0.01));
 }
+
+/// Hard case, dynamically: the A = 5 tip force ramped up smoothly, F (1 - cos(pi t / T)) / 2
+/// over T = 8000 steps (3.4 periods of mode 1, so the ramp leaves little free vibration), then
+/// held for 4000 steps, undamped in vacuum at the planned 3 substeps. The cilium must follow the
+/// large deflection without blowing up: the tip stays within 5 % of L of the relaxed static
+/// state (residual vibration of the finite ramp) and no spring strains more than 10 % beyond the
+/// static state's largest strain (about 18 %: at A = 5 the base carries a moment F y_tip ~ 4, a
+/// curvature M / EI_eff ~ 0.09 and so outer-fibre strains near 0.09 b / 2).
+/// (Switched on abruptly instead, the undamped cilium overshoots through the wall plane, which
+/// cilia do not feel, and its vibration energy spreads into the fast lattice modes with 50 %
+/// local strains; that stays bounded and is the same at half the substep, but it only means
+/// something with the fluid's damping.)
+#[test]
+fn smoothly_ramped_amplitude_five_drive_in_vacuum_follows_the_static_deflection() {
+    let beam = BeamProperties {
+        youngs_modulus: 1.0,
+        width: 4.0,
+        length: 40.0,
+    };
+    let force = force_from_dimensionless_amplitude(5.0, &beam);
+    let mut relaxed = thesis_cilium();
+    let load = tip_load(&relaxed, DVec3::X * force);
+    relax_static(
+        &mut relaxed.network,
+        &load,
+        RelaxOptions {
+            dt: 1.0 / 3.0,
+            damping_rate: 0.01,
+            force_tolerance: 1e-9,
+            max_steps: 400_000,
+        },
+    )
+    .expect("damped relaxation settles");
+    let target = relaxed.tip_position();
+    let static_strain = max_spring_strain(&relaxed);
+    let mut c = thesis_cilium();
+    c.network.refresh_forces(None).expect("forces");
+    let mut external = vec![DVec3::ZERO; c.network.node_count()];
+    let (dt, ramp, hold) = (1.0 / 3.0, 8000.0, 4000.0);
+    let substeps = ((ramp + hold) / dt) as usize;
+    let (mut max_miss, mut max_strain) = (0.0_f64, 0.0_f64);
+    for s in 0..substeps {
+        let t = (s + 1) as f64 * dt;
+        let ramp_factor = if t < ramp {
+            0.5 * (1.0 - (std::f64::consts::PI * t / ramp).cos())
+        } else {
+            1.0
+        };
+        for (f, l) in external.iter_mut().zip(&load) {
+            *f = *l * ramp_factor;
+        }
+        c.network
+            .substep(dt, &external)
+            .expect("the drive must not blow the cilium up");
+        if t > ramp {
+            max_miss = max_miss.max((c.tip_position() - target).length());
+        }
+        if s % 50 == 0 {
+            max_strain = max_strain.max(max_spring_strain(&c));
+        }
+    }
+    println!(
+        "ramped A = 5: static tip ({:.2}, {:.2}), static max strain {static_strain:.4}; after the ramp \
+         the tip stays within {max_miss:.3}; max spring strain {max_strain:.4}",
+        target.x, target.y
+    );
+    assert!(max_miss < 0.05 * 40.0);
+    assert!(max_strain < 1.1 * static_strain);
+}
+
+fn max_spring_strain(c: &Cilium) -> f64 {
+    let x = c.network.positions();
+    c.network
+        .springs()
+        .iter()
+        .map(|sp| ((x[sp.b as usize] - x[sp.a as usize]).length() / sp.rest_length - 1.0).abs())
+        .fold(0.0, f64::max)
+}
