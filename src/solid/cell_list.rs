@@ -12,6 +12,9 @@ use glam::DVec3;
 
 use super::SolidError;
 
+/// End of a cell's list.
+const EMPTY: u32 = u32::MAX;
+
 /// Binned point indices over a box of `lengths`, periodic along the axes marked in `periodic`.
 #[derive(Clone, Debug)]
 pub struct CellList {
@@ -19,10 +22,12 @@ pub struct CellList {
     periodic: [bool; 3],
     cutoff: f64,
     dims: [usize; 3],
-    /// Start of each cell's entries in `entries`, plus one final end (counting sort).
-    cell_start: Vec<u32>,
-    entries: Vec<u32>,
-    cell_of: Vec<u32>,
+    /// First point of each cell (or [`EMPTY`]), a linked list through `next`. A rebuild resets
+    /// only the cells it filled last time, so it costs O(points) however fine the grid: the
+    /// channel box at the contact range has ~60,000 cells for ~2,000 surface nodes.
+    head: Vec<u32>,
+    next: Vec<u32>,
+    filled: Vec<u32>,
 }
 
 impl CellList {
@@ -55,9 +60,9 @@ impl CellList {
             periodic,
             cutoff,
             dims,
-            cell_start: Vec::new(),
-            entries: Vec::new(),
-            cell_of: Vec::new(),
+            head: vec![EMPTY; dims.iter().product()],
+            next: Vec::new(),
+            filled: Vec::new(),
         })
     }
 
@@ -80,24 +85,18 @@ impl CellList {
 
     /// Bins `points`; later searches refer to them by index.
     pub fn rebuild(&mut self, points: &[DVec3]) {
-        let cells = self.dims.iter().product::<usize>();
-        self.cell_start.clear();
-        self.cell_start.resize(cells + 1, 0);
-        self.cell_of.clear();
-        for p in points {
+        for &c in &self.filled {
+            self.head[c as usize] = EMPTY;
+        }
+        self.filled.clear();
+        self.next.clear();
+        for (i, p) in points.iter().enumerate() {
             let c = self.cell_index([0, 1, 2].map(|a| self.cell_coord(*p, a)));
-            self.cell_of.push(c as u32);
-            self.cell_start[c + 1] += 1;
-        }
-        for c in 0..cells {
-            self.cell_start[c + 1] += self.cell_start[c];
-        }
-        self.entries.clear();
-        self.entries.resize(points.len(), 0);
-        let mut fill = self.cell_start.clone();
-        for (i, &c) in self.cell_of.iter().enumerate() {
-            self.entries[fill[c as usize] as usize] = i as u32;
-            fill[c as usize] += 1;
+            if self.head[c] == EMPTY {
+                self.filled.push(c as u32);
+            }
+            self.next.push(self.head[c]);
+            self.head[c] = i as u32;
         }
     }
 
@@ -146,13 +145,14 @@ impl CellList {
             for &cy in &near[1][..count[1]] {
                 for &cx in &near[0][..count[0]] {
                     let c = self.cell_index([cx, cy, cz]);
-                    let range = self.cell_start[c] as usize..self.cell_start[c + 1] as usize;
-                    for &j in &self.entries[range] {
+                    let mut j = self.head[c];
+                    while j != EMPTY {
                         let d = self.separation(query, points[j as usize]);
                         let r2 = d.length_squared();
                         if r2 < cut2 {
                             visit(j as usize, d, r2.sqrt());
                         }
+                        j = self.next[j as usize];
                     }
                 }
             }
