@@ -7,8 +7,8 @@
 //! Needs `[[bench]] name = "solid_step" harness = false` in Cargo.toml.
 
 use ciliasim::solid::{
-    CellList, ChannelWalls, Cilium, CiliumSpec, MorseContact, ShellParticle, ShellSpec,
-    SpringNetwork, SquarePattern, TipActuation, VERLET_SAFETY, build_cilia_array, build_shell,
+    Cilium, CiliumSpec, MorseContact, ParticleContact, ShellParticle, ShellSpec, SpringNetwork,
+    SquarePattern, TipActuation, VERLET_SAFETY, build_cilia_array, build_shell,
     substeps_for_stability,
 };
 use ciliasim::units::BeamProperties;
@@ -16,35 +16,28 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use glam::DVec3;
 use rayon::prelude::*;
 
-/// The solid state of the deposition scene and the scratch buffers one fluid step needs.
+/// The solid state of the deposition scene and the buffers one fluid step needs.
 struct DepositionSolids {
     cilia: Vec<Cilium>,
     particle: ShellParticle,
     actuation: TipActuation,
-    contact: MorseContact,
-    walls: ChannelWalls,
-    cells: CellList,
+    contact: ParticleContact,
     substeps: usize,
-    /// Fluid forces per body and node, held through the fluid step.
+    /// Fluid forces per body and node (cilia first, the particle last), held through the step.
     fluid: Vec<Vec<DVec3>>,
     /// External force per body and node for the current substep.
     external: Vec<Vec<DVec3>>,
-    cilium_points: Vec<DVec3>,
-    cilium_forces: Vec<DVec3>,
-    particle_points: Vec<DVec3>,
-    particle_forces: Vec<DVec3>,
     time: f64,
 }
 
 impl DepositionSolids {
     fn new() -> Self {
-        let spec = CiliumSpec::default();
         let pattern = SquarePattern {
             count: [2, 2],
             spacing: 30.0,
             origin: [15.0, 0.0, 15.0],
         };
-        let cilia = build_cilia_array(&spec, &pattern).expect("cilia build");
+        let cilia = build_cilia_array(&CiliumSpec::default(), &pattern).expect("cilia build");
         // Low between the cilia, where contact can happen once they beat.
         let particle =
             build_shell(&ShellSpec::default(), DVec3::new(30.0, 30.0, 30.0)).expect("shell builds");
@@ -58,9 +51,12 @@ impl DepositionSolids {
         let mut networks: Vec<&SpringNetwork> = cilia.iter().map(|c| &c.network).collect();
         networks.push(&particle.network);
         let plan = substeps_for_stability(&networks, VERLET_SAFETY, None).expect("plan");
-        let contact = MorseContact::default();
-        let cells =
-            CellList::new([60.0, 100.0, 60.0], [true, false, true], contact.r0).expect("cells");
+        let contact = ParticleContact::new(
+            MorseContact::default(),
+            [60.0, 100.0, 60.0],
+            [true, false, true],
+        )
+        .expect("contact");
         let sizes: Vec<usize> = networks.iter().map(|n| n.node_count()).collect();
         // A small stand-in for the fluid drag so that the force path is exercised.
         let fluid = sizes
@@ -73,84 +69,32 @@ impl DepositionSolids {
             particle,
             actuation,
             contact,
-            walls: ChannelWalls {
-                bottom: 0.0,
-                top: 100.0,
-            },
-            cells,
             substeps: plan.substeps,
             fluid,
             external,
-            cilium_points: Vec::new(),
-            cilium_forces: Vec::new(),
-            particle_points: Vec::new(),
-            particle_forces: Vec::new(),
             time: 0.0,
         };
         solids.external_forces(0.0);
-        for (i, c) in solids.cilia.iter_mut().enumerate() {
-            c.network
-                .refresh_forces(Some(&solids.external[i]))
-                .expect("forces");
-        }
-        let last = solids.cilia.len();
-        solids
-            .particle
-            .network
-            .refresh_forces(Some(&solids.external[last]))
-            .expect("forces");
+        let external = std::mem::take(&mut solids.external);
+        solids.for_each_body(false, |n, i| {
+            n.refresh_forces(Some(&external[i])).expect("forces")
+        });
+        solids.external = external;
         solids
     }
 
     /// Fluid + actuation + contact at the current positions and time `t`.
     fn external_forces(&mut self, t: f64) {
-        let nc = self.cilia.len();
         for (ext, fluid) in self.external.iter_mut().zip(&self.fluid) {
             ext.copy_from_slice(fluid);
         }
         for (c, ext) in self.cilia.iter().zip(&mut self.external) {
             self.actuation.add_tip_forces(t, &c.tip_nodes, ext);
         }
-        self.cilium_points.clear();
-        for c in &self.cilia {
-            let x = c.network.positions();
-            self.cilium_points
-                .extend(c.surface.nodes().iter().map(|&i| x[i as usize]));
-        }
-        let px = self.particle.network.positions();
-        self.particle_points.clear();
-        self.particle_points
-            .extend(self.particle.outer_nodes().map(|i| px[i]));
-        self.cilium_forces.clear();
-        self.cilium_forces
-            .resize(self.cilium_points.len(), DVec3::ZERO);
-        self.particle_forces.clear();
-        self.particle_forces
-            .resize(self.particle_points.len(), DVec3::ZERO);
+        let (cilia_ext, particle_ext) = self.external.split_at_mut(self.cilia.len());
         self.contact
-            .add_pair_forces(
-                &mut self.cells,
-                &self.particle_points,
-                &self.cilium_points,
-                &mut self.particle_forces,
-                &mut self.cilium_forces,
-            )
+            .add_forces(&self.particle, &self.cilia, &mut particle_ext[0], cilia_ext)
             .expect("contact buffers match");
-        self.contact.add_wall_forces(
-            &self.walls,
-            &self.particle_points,
-            &mut self.particle_forces,
-        );
-        let mut k = 0;
-        for (c, ext) in self.cilia.iter().zip(&mut self.external) {
-            for &i in c.surface.nodes() {
-                ext[i as usize] += self.cilium_forces[k];
-                k += 1;
-            }
-        }
-        for (i, f) in self.particle.outer_nodes().zip(&self.particle_forces) {
-            self.external[nc][i] += *f;
-        }
     }
 
     /// One fluid step of solid substeps; bodies are stepped in parallel when `parallel`.
@@ -158,8 +102,7 @@ impl DepositionSolids {
         let dt = 1.0 / self.substeps as f64;
         for s in 0..self.substeps {
             self.for_each_body(parallel, |n, _| n.kick_drift(dt));
-            let t = self.time + (s + 1) as f64 * dt;
-            self.external_forces(t);
+            self.external_forces(self.time + (s + 1) as f64 * dt);
             let external = std::mem::take(&mut self.external);
             self.for_each_body(parallel, |n, i| {
                 n.force_kick(dt, &external[i]).expect("stable")
@@ -186,21 +129,21 @@ impl DepositionSolids {
 
 fn solid_step(c: &mut Criterion) {
     let mut solids = DepositionSolids::new();
+    let nodes: usize = solids
+        .cilia
+        .iter()
+        .map(|c| c.network.node_count())
+        .sum::<usize>()
+        + solids.particle.network.node_count();
+    let springs: usize = solids
+        .cilia
+        .iter()
+        .map(|c| c.network.spring_count())
+        .sum::<usize>()
+        + solids.particle.network.spring_count();
     println!(
-        "deposition solids: {} substeps per fluid step, {} nodes, {} springs",
-        solids.substeps,
-        solids
-            .cilia
-            .iter()
-            .map(|c| c.network.node_count())
-            .sum::<usize>()
-            + solids.particle.network.node_count(),
-        solids
-            .cilia
-            .iter()
-            .map(|c| c.network.spring_count())
-            .sum::<usize>()
-            + solids.particle.network.spring_count(),
+        "deposition solids: {} substeps per fluid step, {nodes} nodes, {springs} springs",
+        solids.substeps
     );
     // Let the cilia start beating so that the measured state is not the symmetric rest state.
     for _ in 0..200 {
@@ -213,6 +156,9 @@ fn solid_step(c: &mut Criterion) {
         "deposition solids, one fluid step, rayon over bodies",
         |b| b.iter(|| solids.fluid_step(true)),
     );
+    c.bench_function("deposition contact search and forces, one substep", |b| {
+        b.iter(|| solids.external_forces(solids.time))
+    });
 }
 
 criterion_group!(benches, solid_step);

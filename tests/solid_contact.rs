@@ -193,3 +193,43 @@ fn contact_refuses_a_cell_list_narrower_than_its_range() {
             .is_err()
     );
 }
+
+/// A particle pressed against the side of a cilium, away from the walls: the contact stage must
+/// push the particle away (+x) and the cilium back (-x) with equal and opposite totals, since the
+/// pair forces are central (rounding only, 1e-15 of the force).
+#[test]
+fn particle_touching_a_cilium_is_pushed_off_and_the_cilium_back() {
+    use ciliasim::solid::{CiliumSpec, ParticleContact, ShellSpec, build_cilium, build_shell};
+    let cilium = build_cilium(&CiliumSpec::default(), DVec3::new(30.0, 0.0, 30.0)).expect("cilium");
+    // The cilium's +x face is at x = 32; the particle's outer surface reaches to 32 + 1.0.
+    let particle = build_shell(&ShellSpec::default(), DVec3::new(43.0, 20.0, 30.0)).expect("shell");
+    let mut contact = ParticleContact::new(
+        MorseContact::default(),
+        [60.0, 100.0, 60.0],
+        [true, false, true],
+    )
+    .expect("contact");
+    let mut fp = vec![DVec3::ZERO; particle.network.node_count()];
+    let mut fc = vec![vec![DVec3::ZERO; cilium.network.node_count()]];
+    let energy = contact
+        .add_forces(&particle, std::slice::from_ref(&cilium), &mut fp, &mut fc)
+        .expect("buffers match");
+    let (on_particle, on_cilium): (DVec3, DVec3) = (fp.iter().sum(), fc[0].iter().sum());
+    println!("contact energy {energy:.3e}, force on particle {on_particle}");
+    assert!(energy > 0.0);
+    assert!(on_particle.x > 0.0 && on_cilium.x < 0.0);
+    assert!((on_particle + on_cilium).length() < 1e-15 * on_particle.length().max(1e-3));
+    // Only outer nodes of the particle and surface nodes of the cilium take part.
+    assert!(
+        fp[particle.nodes_per_sphere..]
+            .iter()
+            .all(|f| *f == DVec3::ZERO)
+    );
+    let surface = cilium.surface.nodes();
+    assert!(
+        fc[0]
+            .iter()
+            .enumerate()
+            .all(|(i, f)| *f == DVec3::ZERO || surface.contains(&(i as u32)))
+    );
+}

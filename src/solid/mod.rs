@@ -16,6 +16,7 @@ pub mod contact;
 pub mod lattice_block;
 pub mod linear;
 pub mod network;
+pub mod particle_contact;
 pub mod relax;
 pub mod shell;
 pub mod surface;
@@ -27,6 +28,7 @@ pub use cilium::{Cilium, CiliumSpec, SquarePattern, build_cilia_array, build_cil
 pub use contact::{ChannelWalls, MorseContact};
 pub use lattice_block::{LatticeBlock, SurfaceWeighting, build_lattice_block};
 pub use network::{Spring, SpringNetwork};
+pub use particle_contact::ParticleContact;
 pub use relax::{RelaxOptions, RelaxReport, relax_static};
 pub use shell::{ShellParticle, ShellSpec, build_shell};
 pub use surface::Surface;
