@@ -233,3 +233,30 @@ fn particle_touching_a_cilium_is_pushed_off_and_the_cilium_back() {
             .all(|(i, f)| *f == DVec3::ZERO || surface.contains(&(i as u32)))
     );
 }
+
+/// The reach box that lets the contact search skip far queries must never drop a true pair, also
+/// for a compact set straddling a periodic boundary; and it must actually prune far points.
+#[test]
+fn reach_pruning_keeps_every_pair_of_a_compact_set_across_the_periodic_boundary() {
+    let lengths = [60.0, 100.0, 60.0];
+    let mut rng = Rng(9);
+    // A blob around the x = 0 = 60 seam, stored partly unwrapped (x < 0).
+    let b: Vec<DVec3> = (0..300)
+        .map(|_| rng.point(DVec3::new(-6.0, 40.0, 20.0), DVec3::new(6.0, 52.0, 32.0)))
+        .collect();
+    let a: Vec<DVec3> = (0..5000)
+        .map(|_| rng.point(DVec3::new(0.0, 0.0, 0.0), DVec3::from_array(lengths)))
+        .collect();
+    let cells = CellList::new(lengths, PERIODIC, 1.8).expect("cell list");
+    let reach = cells.reach(&b).expect("non-empty");
+    let pairs = all_pairs(&a, &b, 1.8, lengths, PERIODIC);
+    assert!(pairs.len() > 10, "the test set has pairs");
+    assert!(pairs.iter().all(|&(i, _)| cells.within_reach(a[i], reach)));
+    let kept = a.iter().filter(|p| cells.within_reach(**p, reach)).count();
+    println!(
+        "{} pairs; reach keeps {kept} of {} queries",
+        pairs.len(),
+        a.len()
+    );
+    assert!(kept < a.len() / 10);
+}

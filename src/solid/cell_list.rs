@@ -70,6 +70,31 @@ impl CellList {
         self.cutoff
     }
 
+    /// A box around `points` that every point within the cutoff of one of them lies in: centre
+    /// and half extents of their bounding box grown by the cutoff. Along a periodic axis where
+    /// the grown box would wrap onto itself the half extent is infinite (no pruning there).
+    /// `None` for no points. Lets a search skip queries far from a compact set in O(1) each.
+    pub fn reach(&self, points: &[DVec3]) -> Option<(DVec3, DVec3)> {
+        let first = *points.first()?;
+        let (lo, hi) = points
+            .iter()
+            .fold((first, first), |(lo, hi), p| (lo.min(*p), hi.max(*p)));
+        let centre = (lo + hi) * 0.5;
+        let mut half = (hi - lo) * 0.5 + DVec3::splat(self.cutoff);
+        for a in 0..3 {
+            if self.periodic[a] && half[a] >= 0.5 * self.lengths[a] {
+                half[a] = f64::INFINITY;
+            }
+        }
+        Some((centre, half))
+    }
+
+    /// Whether `query` lies inside a box from [`CellList::reach`] (minimum image on periodic axes).
+    pub fn within_reach(&self, query: DVec3, reach: (DVec3, DVec3)) -> bool {
+        let d = self.separation(query, reach.0).abs();
+        d.x <= reach.1.x && d.y <= reach.1.y && d.z <= reach.1.z
+    }
+
     fn cell_coord(&self, p: DVec3, a: usize) -> usize {
         let n = self.dims[a];
         let mut s = p[a] / self.lengths[a];

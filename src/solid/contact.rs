@@ -62,8 +62,10 @@ impl MorseContact {
     }
 
     /// Adds the pair forces between the points `a` and `b` into `force_a` and `force_b`
-    /// (one entry per point) and returns the contact energy. `cells` is rebuilt on `b`; a cell
-    /// list with a cutoff below r0 would miss contacts and is refused.
+    /// (one entry per point) and returns the contact energy. `cells` is rebuilt on `b`, and
+    /// points of `a` outside the reach of `b`'s bounding box skip the search, so `b` should be
+    /// the compact set (a particle) and `a` the spread one (all cilia). A cell list with a cutoff
+    /// below r0 would miss contacts and is refused.
     pub fn add_pair_forces(
         &self,
         cells: &mut CellList,
@@ -94,9 +96,15 @@ impl MorseContact {
                 ),
             });
         }
+        let Some(reach) = cells.reach(b) else {
+            return Ok(0.0);
+        };
         cells.rebuild(b);
         let mut energy = 0.0;
         for (i, &p) in a.iter().enumerate() {
+            if !cells.within_reach(p, reach) {
+                continue;
+            }
             cells.for_each_near(b, p, |j, d, r| {
                 if r < self.r0 && r > 0.0 {
                     let f = d * (self.repulsion(r) / r);

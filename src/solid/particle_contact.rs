@@ -80,12 +80,14 @@ impl ParticleContact {
         self.particle_forces.clear();
         self.particle_forces
             .resize(self.particle_points.len(), DVec3::ZERO);
+        // Binned on the compact particle, queried by the cilium nodes, most of which are out of
+        // its reach and skip the search.
         let mut energy = self.morse.add_pair_forces(
             &mut self.cells,
-            &self.particle_points,
             &self.cilium_points,
-            &mut self.particle_forces,
+            &self.particle_points,
             &mut self.cilium_forces,
+            &mut self.particle_forces,
         )?;
         energy += self.morse.add_wall_forces(
             &self.walls,
