@@ -96,12 +96,17 @@ impl CellList {
     }
 
     fn cell_coord(&self, p: DVec3, a: usize) -> usize {
-        let n = self.dims[a];
-        let mut s = p[a] / self.lengths[a];
-        if self.periodic[a] {
-            s = s.rem_euclid(1.0);
-        }
-        ((s * n as f64).floor().max(0.0) as usize).min(n - 1)
+        let n = self.dims[a] as i64;
+        // Integer wrap and clamp: a float rem_euclid per coordinate was the rebuild's main cost.
+        let x = p[a] * (self.dims[a] as f64 / self.lengths[a]);
+        // floor by truncation (`floor` too is a libm call on baseline x86-64).
+        let t = x as i64;
+        let c = if x < t as f64 { t - 1 } else { t };
+        (if self.periodic[a] {
+            c.rem_euclid(n)
+        } else {
+            c.clamp(0, n - 1)
+        }) as usize
     }
 
     fn cell_index(&self, c: [usize; 3]) -> usize {
@@ -130,7 +135,15 @@ impl CellList {
         let mut d = from - to;
         for a in 0..3 {
             if self.periodic[a] {
-                d[a] -= self.lengths[a] * (d[a] / self.lengths[a]).round();
+                // Shifting by whole periods instead of d - L round(d / L): `round` is a libm call
+                // on baseline x86-64, and separations are nearly always within one period.
+                let l = self.lengths[a];
+                while d[a] > 0.5 * l {
+                    d[a] -= l;
+                }
+                while d[a] < -0.5 * l {
+                    d[a] += l;
+                }
             }
         }
         d
