@@ -99,9 +99,13 @@ impl MorseContact {
         let Some(reach) = cells.reach(b) else {
             return Ok(0.0);
         };
+        // Most steps have no point of `a` near `b`: then not even the binning is needed.
+        let Some(first) = a.iter().position(|p| cells.within_reach(*p, reach)) else {
+            return Ok(0.0);
+        };
         cells.rebuild(b);
         let mut energy = 0.0;
-        for (i, &p) in a.iter().enumerate() {
+        for (i, &p) in a.iter().enumerate().skip(first) {
             if !cells.within_reach(p, reach) {
                 continue;
             }
