@@ -4,7 +4,7 @@
 use ciliasim::solid::linear::{Mode, lowest_mode, solve_static};
 use ciliasim::solid::{
     Cilium, CiliumSpec, RelaxOptions, SquarePattern, SurfaceWeighting, build_cilia_array,
-    build_cilium, relax_static,
+    build_cilium, effective_bending_stiffness, relax_static,
 };
 use ciliasim::units::{BeamProperties, force_from_dimensionless_amplitude};
 use glam::DVec3;
@@ -456,4 +456,21 @@ fn max_spring_strain(c: &Cilium) -> f64 {
         .iter()
         .map(|sp| ((x[sp.b as usize] - x[sp.a as usize]).length() / sp.rest_length - 1.0).abs())
         .fold(0.0, f64::max)
+}
+
+/// The library's effective bending stiffness is the deflection test's E I_eff: 21.33 / 0.4787 =
+/// 44.6 for the thesis's cilium (same 1 % band), and close to nominal for a well-resolved
+/// cell-shared section (8 across: ratio 0.982 measured, so within 3 %).
+#[test]
+fn effective_bending_stiffness_reports_the_lattice_beam() {
+    let thesis = effective_bending_stiffness(&CiliumSpec::default()).expect("solves");
+    println!("thesis cilium: E I_eff = {thesis:.3} (nominal 21.333)");
+    assert!((thesis / 44.57 - 1.0).abs() < 0.01);
+    let fine = CiliumSpec {
+        node_spacing: 4.0 / 7.0,
+        surface_weighting: SurfaceWeighting::CellShared,
+        ..Default::default()
+    };
+    let ei = effective_bending_stiffness(&fine).expect("solves");
+    assert!((ei / fine.bending_stiffness() - 1.0).abs() < 0.03, "{ei}");
 }

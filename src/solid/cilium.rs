@@ -274,3 +274,26 @@ pub fn build_cilia_array(
     }
     Ok(cilia)
 }
+
+/// The bending stiffness the built lattice actually has, E I_eff = F L^3 / (3 delta), from the
+/// linear tip deflection delta under a small tip force F on an upright cilium of this spec
+/// (conjugate gradients, a few milliseconds). With the thesis's uniform weighting it is about
+/// 2.1 times the nominal E b^4 / 12 at 4 nodes across, so a scene that wants the sperm number or
+/// amplitude of the lattice it simulates should pass this to `units` instead of the nominal one.
+/// It includes the small shear compliance of the beam (under 1 % for L / b = 10).
+pub fn effective_bending_stiffness(spec: &CiliumSpec) -> Result<f64, SolidError> {
+    let upright = CiliumSpec {
+        tilt_deg: 0.0,
+        ..*spec
+    };
+    let c = build_cilium(&upright, DVec3::ZERO)?;
+    // Small enough that the response is linear; the scale cancels.
+    let force = 1e-6 * spec.bending_stiffness() / spec.length.powi(2);
+    let mut load = vec![DVec3::ZERO; c.network.node_count()];
+    for &t in &c.tip_nodes {
+        load[t as usize] = DVec3::X * (force / c.tip_nodes.len() as f64);
+    }
+    let u = super::linear::solve_static(&c.network, &load, 1e-10, 50 * c.network.node_count())?;
+    let tip = c.tip_nodes.iter().map(|&t| u[t as usize].x).sum::<f64>() / c.tip_nodes.len() as f64;
+    Ok(force * spec.length.powi(3) / (3.0 * tip))
+}

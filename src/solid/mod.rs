@@ -24,7 +24,9 @@ pub mod verlet;
 
 pub use actuation::TipActuation;
 pub use cell_list::CellList;
-pub use cilium::{Cilium, CiliumSpec, SquarePattern, build_cilia_array, build_cilium};
+pub use cilium::{
+    Cilium, CiliumSpec, SquarePattern, build_cilia_array, build_cilium, effective_bending_stiffness,
+};
 pub use contact::{ChannelWalls, MorseContact};
 pub use lattice_block::{LatticeBlock, SurfaceWeighting, build_lattice_block};
 pub use network::{Spring, SpringNetwork};
