@@ -6,8 +6,11 @@
 //! [`build_cilia_array`], [`build_shell`]) turn plain specs into networks plus the surface
 //! triangles and node lists that the fluid coupling, the actuation and the contact search need.
 //! The stepper owns the time loop: per fluid step it calls [`SpringNetwork::substep`] n times
-//! (n from [`substeps_for_stability`]) with the external force of every node (fluid, actuation,
-//! contact). Nothing here knows about the lattice Boltzmann fluid, scenes or output files.
+//! (n from [`substeps_for_stability`]) with the external force of every node: fluid forces it
+//! holds, [`TipActuation`] on the tips and [`ParticleContact`] between a particle, the cilia and
+//! the walls. When contact couples bodies it splits each substep into `kick_drift` for all
+//! bodies, the force evaluation, and `force_kick` (see `verlet.rs`; benches/solid_step.rs does
+//! exactly this). Nothing here knows about the lattice Boltzmann fluid, scenes or output files.
 
 pub mod actuation;
 pub mod cell_list;
