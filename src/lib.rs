@@ -6,8 +6,6 @@
 //! `sim` (the stepper assembled from a scene), `output` (HDF5 and XDMF). See README.md.
 
 pub mod fluid;
-pub mod fluid;
-pub mod lattice;
 pub mod lattice;
 pub mod output;
 pub mod scene;
