@@ -1,8 +1,426 @@
-//! The wgpu fluid backend. Not built yet: asking for it is answered with a clear error.
+//! The wgpu fluid backend: the same LB step as `fluid::cpu`, in f32 deviations on a GPU or on a
+//! software adapter (lavapipe).
+//!
+//! Files: `adapter` finds and opens a device; `buffers` plans how the populations are split over
+//! storage bindings; `params` is the uniform; `codegen` writes the unrolled WGSL from the templates
+//! in shaders/; `kernels` compiles the three pipelines; `exchange` holds the mapped staging areas.
+//! [`GpuFluid`] owns one context created once (device, queue, pipelines, bind groups, staging
+//! buffers) and ping-pongs two population lattices with two bind groups per kernel. It never falls
+//! back to the CPU: without an adapter it fails with [`FluidError::NoAdapter`].
 
-use super::FluidError;
+pub mod adapter;
+pub mod buffers;
+pub mod codegen;
+pub mod exchange;
+pub mod kernels;
+pub mod params;
 
-/// The error every request for the GPU backend gets until it is built.
-pub fn unavailable() -> FluidError {
-    FluidError::NoAdapter("the GPU backend is not built yet in this version; use --backend cpu".into())
+pub use adapter::{AdapterSummary, GpuDevice, hardware_gpu_present, list_adapters};
+pub use buffers::{MemoryLimits, PopulationLayout};
+
+use super::cpu::bounce_back_links::validate;
+use super::{Fields, FluidError, FluidSetup, FluidSolver, Grid, Link, Relaxation};
+use crate::lattice::Q;
+use buffers::VALUE_BYTES;
+use exchange::{Download, LinkExchange};
+use kernels::{Kernels, bind_in_order, dispatch_size};
+use params::FluidParams;
+
+/// One kernel of the step, for running (and testing) the kernels one by one.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Kernel {
+    /// `bounce_back_links` on the current lattice, in place.
+    BounceBackLinks,
+    /// `stream_collide` from the current lattice into the other one, which then becomes current.
+    StreamCollide,
+}
+
+/// The GPU fluid backend.
+pub struct GpuFluid {
+    gpu: GpuDevice,
+    grid: Grid,
+    solid: Vec<bool>,
+    relaxation: Relaxation,
+    rho0: f64,
+    body_force: [f64; 3],
+    layout: PopulationLayout,
+    params: FluidParams,
+    params_buffer: wgpu::Buffer,
+    /// The solid mask (one u32 flag per cell) that `stream_collide` reads; node changes of moving
+    /// solids will be written here.
+    #[expect(
+        dead_code,
+        reason = "bound through the stream_collide bind groups; written again once node changes arrive"
+    )]
+    solid_buffer: wgpu::Buffer,
+    /// The ping-pong pair; `lattices[current]` holds the post-collision state of the last step.
+    lattices: [Vec<wgpu::Buffer>; 2],
+    current: usize,
+    kernels: Kernels,
+    /// `stream_groups[k]` reads lattice k and writes lattice 1 - k.
+    stream_groups: [wgpu::BindGroup; 2],
+    /// `link_groups[k]` applies the links to lattice k.
+    link_groups: [wgpu::BindGroup; 2],
+    links: LinkExchange,
+    fields: Option<FieldBuffers>,
+    download: Download,
+}
+
+/// The four field arrays `update_fields` writes, and their bind groups (one per lattice).
+struct FieldBuffers {
+    arrays: [wgpu::Buffer; 4],
+    groups: [wgpu::BindGroup; 2],
+}
+
+impl GpuFluid {
+    /// Opens the best adapter (see [`GpuDevice::open`]) and builds the backend on it.
+    pub fn new(setup: FluidSetup) -> Result<Self, FluidError> {
+        Self::with_device(GpuDevice::open()?, setup)
+    }
+
+    /// Builds the backend on an open device: a fluid at rest at the rest density.
+    pub fn with_device(gpu: GpuDevice, setup: FluidSetup) -> Result<Self, FluidError> {
+        let grid = setup.grid;
+        let n = grid.cells();
+        if setup.solid.len() != n {
+            return Err(FluidError::BadLength {
+                what: "solid mask",
+                got: setup.solid.len(),
+                want: n,
+            });
+        }
+        let layout = PopulationLayout::plan(&grid, &MemoryLimits::from(&gpu.limits))?;
+        let device = &gpu.device;
+        // Allocation failures of a grid that passed the plan (device memory smaller than the
+        // bindings allow) surface here, as OutOfMemory with the same figures.
+        let scope = device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+        use wgpu::BufferUsages as U;
+        let lattice = |name: &str| -> Vec<wgpu::Buffer> {
+            (0..layout.buffers)
+                .map(|b| {
+                    device.create_buffer(&wgpu::BufferDescriptor {
+                        label: Some(&format!("{name} {b}")),
+                        size: layout.buffer_bytes(b),
+                        usage: U::STORAGE | U::COPY_DST | U::COPY_SRC,
+                        mapped_at_creation: false,
+                    })
+                })
+                .collect()
+        };
+        let lattices = [lattice("lattice A"), lattice("lattice B")];
+        let oom = pollster::block_on(scope.pop());
+        if oom.is_some() {
+            let needed = grid.population_bytes(VALUE_BYTES as usize);
+            return Err(FluidError::OutOfMemory {
+                cells: n,
+                needed,
+                available: 0,
+            });
+        }
+        let params = FluidParams::new(&grid, &setup.relaxation, setup.rho0, setup.body_force, 0);
+        let params_buffer = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("fluid params"),
+            size: std::mem::size_of::<FluidParams>() as u64,
+            usage: U::UNIFORM | U::COPY_DST,
+            mapped_at_creation: false,
+        });
+        gpu.queue
+            .write_buffer(&params_buffer, 0, bytemuck::bytes_of(&params));
+        let flags: Vec<u32> = setup.solid.iter().map(|&s| s as u32).collect();
+        let solid_buffer = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("solid mask"),
+            size: n as u64 * 4,
+            usage: U::STORAGE | U::COPY_DST,
+            mapped_at_creation: false,
+        });
+        gpu.queue
+            .write_buffer(&solid_buffer, 0, bytemuck::cast_slice(&flags));
+        let kernels = Kernels::new(device, &layout, &setup.relaxation);
+        let stream_group = |k: usize| {
+            let mut b: Vec<&wgpu::Buffer> = vec![&params_buffer, &solid_buffer];
+            b.extend(lattices[k].iter());
+            b.extend(lattices[1 - k].iter());
+            bind_in_order(device, "stream_collide", &kernels.stream_collide, &b)
+        };
+        let stream_groups = [stream_group(0), stream_group(1)];
+        let links = LinkExchange::new(device, 1);
+        let link_groups = Self::link_groups(device, &kernels, &params_buffer, &links, &lattices);
+        gpu.check()?;
+        Ok(Self {
+            gpu,
+            grid,
+            solid: setup.solid,
+            relaxation: setup.relaxation,
+            rho0: setup.rho0,
+            body_force: setup.body_force,
+            layout,
+            params,
+            params_buffer,
+            solid_buffer,
+            lattices,
+            current: 0,
+            kernels,
+            stream_groups,
+            link_groups,
+            links,
+            fields: None,
+            download: Download::default(),
+        })
+    }
+
+    fn link_groups(
+        device: &wgpu::Device,
+        kernels: &Kernels,
+        params: &wgpu::Buffer,
+        links: &LinkExchange,
+        lattices: &[Vec<wgpu::Buffer>; 2],
+    ) -> [wgpu::BindGroup; 2] {
+        [0, 1].map(|k| {
+            let mut b: Vec<&wgpu::Buffer> = vec![params, &links.links, &links.forces];
+            b.extend(lattices[k].iter());
+            bind_in_order(device, "bounce_back_links", &kernels.bounce_back_links, &b)
+        })
+    }
+
+    /// The adapter this backend runs on (name, backend, driver), e.g. for HDF5 attributes.
+    pub fn adapter_info(&self) -> &AdapterSummary {
+        self.gpu.adapter()
+    }
+
+    /// Gives the device back, so that another lattice can be built on it without reopening it.
+    pub fn into_device(self) -> GpuDevice {
+        self.gpu
+    }
+
+    /// How the populations are split over storage buffers.
+    pub fn layout(&self) -> &PopulationLayout {
+        &self.layout
+    }
+
+    pub fn solid(&self) -> &[bool] {
+        &self.solid
+    }
+
+    pub fn relaxation(&self) -> Relaxation {
+        self.relaxation
+    }
+
+    fn write_params(&mut self) {
+        self.gpu
+            .queue
+            .write_buffer(&self.params_buffer, 0, bytemuck::bytes_of(&self.params));
+    }
+
+    fn encode(&self, pass: &mut wgpu::ComputePass<'_>, kernel: Kernel, current: usize) {
+        let max = self.gpu.limits.max_compute_workgroups_per_dimension;
+        match kernel {
+            Kernel::BounceBackLinks => {
+                if self.links.count() == 0 {
+                    return;
+                }
+                let (x, y) = dispatch_size(self.links.count() as u32, max);
+                pass.set_pipeline(&self.kernels.bounce_back_links);
+                pass.set_bind_group(0, &self.link_groups[current], &[]);
+                pass.dispatch_workgroups(x, y, 1);
+            }
+            Kernel::StreamCollide => {
+                let (x, y) = dispatch_size(self.layout.cells, max);
+                pass.set_pipeline(&self.kernels.stream_collide);
+                pass.set_bind_group(0, &self.stream_groups[current], &[]);
+                pass.dispatch_workgroups(x, y, 1);
+            }
+        }
+    }
+
+    /// Runs a sequence of kernels in one submission (wgpu orders the dispatches of a pass and puts
+    /// the barriers between them).
+    pub fn run_kernels(&mut self, kernels: &[Kernel]) -> Result<(), FluidError> {
+        let mut enc = self.gpu.device.create_command_encoder(&Default::default());
+        {
+            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("lb"),
+                timestamp_writes: None,
+            });
+            let mut current = self.current;
+            for &k in kernels {
+                self.encode(&mut pass, k, current);
+                if k == Kernel::StreamCollide {
+                    current = 1 - current;
+                }
+            }
+            self.current = current;
+        }
+        self.gpu.queue.submit([enc.finish()]);
+        self.gpu.check()
+    }
+
+    /// Advances `steps` LB steps in one submission; returns when they are queued, not finished.
+    pub fn steps(&mut self, steps: usize) -> Result<(), FluidError> {
+        let seq: Vec<Kernel> = (0..steps)
+            .flat_map(|_| [Kernel::BounceBackLinks, Kernel::StreamCollide])
+            .collect();
+        self.run_kernels(&seq)
+    }
+
+    /// Blocks until the queued steps are done (for timing).
+    pub fn finish(&self) -> Result<(), FluidError> {
+        self.gpu.wait()
+    }
+
+    fn ensure_fields(&mut self) -> &FieldBuffers {
+        if self.fields.is_none() {
+            let device = &self.gpu.device;
+            let arrays = [0, 1, 2, 3].map(|k| {
+                device.create_buffer(&wgpu::BufferDescriptor {
+                    label: Some(
+                        [
+                            "density deviation",
+                            "velocity x",
+                            "velocity y",
+                            "velocity z",
+                        ][k],
+                    ),
+                    size: self.layout.cells as u64 * 4,
+                    usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
+                    mapped_at_creation: false,
+                })
+            });
+            let groups = [0, 1].map(|k| {
+                let mut b: Vec<&wgpu::Buffer> = vec![&self.params_buffer];
+                b.extend(self.lattices[k].iter());
+                b.extend(arrays.iter());
+                bind_in_order(device, "update_fields", &self.kernels.update_fields, &b)
+            });
+            self.fields = Some(FieldBuffers { arrays, groups });
+        }
+        self.fields
+            .as_ref()
+            .expect("the field buffers were just created")
+    }
+}
+
+impl FluidSolver for GpuFluid {
+    fn describe(&self) -> String {
+        format!("gpu (f32, {})", self.gpu.adapter())
+    }
+
+    fn grid(&self) -> Grid {
+        self.grid
+    }
+
+    fn set_links(&mut self, links: &[Link]) -> Result<(), FluidError> {
+        validate(&self.grid, &self.solid, links)?;
+        if links.len() > self.links.capacity() {
+            self.links = LinkExchange::new(&self.gpu.device, links.len().next_power_of_two());
+            self.link_groups = Self::link_groups(
+                &self.gpu.device,
+                &self.kernels,
+                &self.params_buffer,
+                &self.links,
+                &self.lattices,
+            );
+        }
+        self.links.upload(&self.gpu, links)?;
+        self.params.link_count = links.len() as u32;
+        self.write_params();
+        self.gpu.check()
+    }
+
+    fn set_body_force(&mut self, force: [f64; 3]) {
+        self.body_force = force;
+        self.params.force = [force[0] as f32, force[1] as f32, force[2] as f32, 0.0];
+        self.write_params();
+    }
+
+    fn step(&mut self) -> Result<(), FluidError> {
+        self.steps(1)
+    }
+
+    fn link_forces(&mut self, out: &mut Vec<[f64; 3]>) -> Result<(), FluidError> {
+        self.links.download(&self.gpu, out)
+    }
+
+    fn fields(&mut self) -> Result<Fields, FluidError> {
+        let n = self.layout.cells as u64;
+        let max = self.gpu.limits.max_compute_workgroups_per_dimension;
+        let current = self.current;
+        self.ensure_fields();
+        let fb = self.fields.as_ref().expect("field buffers exist");
+        let staging = self.download.buffer(&self.gpu.device, 16 * n);
+        let mut enc = self.gpu.device.create_command_encoder(&Default::default());
+        {
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            let (x, y) = dispatch_size(self.layout.cells, max);
+            pass.set_pipeline(&self.kernels.update_fields);
+            pass.set_bind_group(0, &fb.groups[current], &[]);
+            pass.dispatch_workgroups(x, y, 1);
+        }
+        for (k, a) in fb.arrays.iter().enumerate() {
+            enc.copy_buffer_to_buffer(a, 0, staging, k as u64 * 4 * n, 4 * n);
+        }
+        self.gpu.queue.submit([enc.finish()]);
+        let cells = n as usize;
+        let mut out = Fields {
+            density: vec![self.rho0; cells],
+            velocity: vec![[0.0; 3]; cells],
+        };
+        let (rho0, solid) = (self.rho0, &self.solid);
+        self.download.read(&self.gpu, 16 * n, |v| {
+            for c in 0..cells {
+                if solid[c] {
+                    continue;
+                }
+                out.density[c] = rho0 + v[c] as f64;
+                out.velocity[c] = [
+                    v[cells + c] as f64,
+                    v[2 * cells + c] as f64,
+                    v[3 * cells + c] as f64,
+                ];
+            }
+        })?;
+        Ok(out)
+    }
+
+    fn populations(&mut self) -> Result<Vec<f64>, FluidError> {
+        let n = self.layout.cells as usize;
+        let mut out = vec![0.0; Q * n];
+        for b in 0..self.layout.buffers {
+            let bytes = self.layout.buffer_bytes(b);
+            let staging = self.download.buffer(&self.gpu.device, bytes);
+            let mut enc = self.gpu.device.create_command_encoder(&Default::default());
+            enc.copy_buffer_to_buffer(&self.lattices[self.current][b], 0, staging, 0, bytes);
+            self.gpu.queue.submit([enc.finish()]);
+            let start = self.layout.directions_in(b).start * n;
+            self.download.read(&self.gpu, bytes, |v| {
+                for (d, s) in out[start..start + v.len()].iter_mut().zip(v) {
+                    *d = *s as f64;
+                }
+            })?;
+        }
+        Ok(out)
+    }
+
+    fn set_populations(&mut self, g: &[f64]) -> Result<(), FluidError> {
+        let n = self.layout.cells as usize;
+        if g.len() != Q * n {
+            return Err(FluidError::BadLength {
+                what: "populations",
+                got: g.len(),
+                want: Q * n,
+            });
+        }
+        for b in 0..self.layout.buffers {
+            let r = self.layout.directions_in(b);
+            let values: Vec<f32> = g[r.start * n..r.end * n]
+                .iter()
+                .map(|&v| v as f32)
+                .collect();
+            self.gpu.queue.write_buffer(
+                &self.lattices[self.current][b],
+                0,
+                bytemuck::cast_slice(&values),
+            );
+        }
+        self.gpu.wait()
+    }
 }

@@ -1,0 +1,43 @@
+//! Declarations shared by every fluid kernel: the uniform block, the link record and the D3Q19
+//! lattice functions. The placeholders in double braces are filled by src/fluid/gpu/codegen.rs from
+//! src/lattice.rs; nothing here repeats a lattice constant by hand. This part holds no kernel.
+
+// Keep in sync with `FluidParams` in src/fluid/gpu/params.rs (size and offsets asserted there).
+struct Params {
+    nx: u32,
+    ny: u32,
+    nz: u32,
+    cells: u32,
+    rho0: f32,
+    omega_plus: f32,
+    omega_minus: f32,
+    link_count: u32,
+    lambda_shear: f32,
+    lambda_bulk: f32,
+    pad0: u32,
+    pad1: u32,
+    force: vec4<f32>,
+}
+
+// Keep in sync with `Link` in src/fluid/mod.rs (32 bytes; offsets asserted there).
+struct Link {
+    cell: u32,
+    dir: u32,
+    upstream: u32,
+    target_cell: u32,
+    wall_velocity: vec3<f32>,
+    q: f32,
+}
+
+// Marks a link without a fluid upstream cell; keep in sync with `NO_UPSTREAM` in src/fluid/mod.rs.
+const NO_UPSTREAM: u32 = {{NO_UPSTREAM}}u;
+
+// Threads per workgroup; dispatches are two-dimensional, see `thread_index`.
+const WORKGROUP_SIZE: u32 = {{WORKGROUP_SIZE}}u;
+
+// A dispatch may exceed the per-dimension workgroup limit, so the host spreads it over (x, y).
+fn thread_index(gid: vec3<u32>, groups: vec3<u32>) -> u32 {
+    return gid.x + gid.y * groups.x * WORKGROUP_SIZE;
+}
+
+{{LATTICE_FUNCTIONS}}

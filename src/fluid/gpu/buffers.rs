@@ -1,0 +1,148 @@
+//! How the population lattices are laid out in GPU memory, and whether a grid fits the adapter.
+//!
+//! Populations are f32 deviations, structure-of-arrays, direction-major, exactly as on the CPU
+//! (population i of cell c at i * cells + c). Software adapters limit one storage binding to
+//! 128 MiB (lavapipe), so one lattice is split into several buffers, each holding whole directions:
+//! direction i lives in buffer i / D at element (i % D) * cells + c, with D directions per buffer.
+//! This module plans the split from the adapter's limits; it allocates nothing.
+
+use crate::fluid::{FluidError, Grid};
+use crate::lattice::Q;
+
+/// Bytes of one stored population value.
+pub const VALUE_BYTES: u64 = 4;
+
+/// The split of one lattice over storage buffers.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct PopulationLayout {
+    pub cells: u32,
+    /// D: directions held by each buffer (the last one may hold fewer).
+    pub directions_per_buffer: usize,
+    /// Number of storage buffers per lattice.
+    pub buffers: usize,
+}
+
+/// The adapter limits the plan depends on (a subset of `wgpu::Limits`, so planning is testable
+/// without a device).
+#[derive(Clone, Copy, Debug)]
+pub struct MemoryLimits {
+    pub max_storage_buffer_binding_size: u64,
+    pub max_buffer_size: u64,
+    pub max_storage_buffers_per_shader_stage: u32,
+}
+
+impl From<&wgpu::Limits> for MemoryLimits {
+    fn from(l: &wgpu::Limits) -> Self {
+        Self {
+            max_storage_buffer_binding_size: l.max_storage_buffer_binding_size,
+            max_buffer_size: l.max_buffer_size,
+            max_storage_buffers_per_shader_stage: l.max_storage_buffers_per_shader_stage,
+        }
+    }
+}
+
+/// Storage bindings of the kernels beyond the population buffers: stream_collide binds two lattices
+/// plus the solid mask; update_fields binds one lattice and four field arrays.
+fn storage_bindings_needed(buffers: usize) -> u32 {
+    (2 * buffers + 1).max(buffers + 4) as u32
+}
+
+impl PopulationLayout {
+    /// Plans the split of a grid, or explains why it does not fit.
+    pub fn plan(grid: &Grid, limits: &MemoryLimits) -> Result<Self, FluidError> {
+        let cells = grid.cells();
+        let needed = grid.population_bytes(VALUE_BYTES as usize);
+        // Element indices are u32 in the kernels; bindings past 4 GiB would overflow them.
+        let per_binding = limits
+            .max_storage_buffer_binding_size
+            .min(limits.max_buffer_size)
+            .min(u32::MAX as u64);
+        let per_direction = cells as u64 * VALUE_BYTES;
+        let max_buffers = ((limits
+            .max_storage_buffers_per_shader_stage
+            .saturating_sub(1))
+            / 2) as u64;
+        // What the adapter can bind for the two lattices, in whole directions.
+        let available =
+            2 * (max_buffers * (per_binding / per_direction.max(1))).min(Q as u64) * per_direction;
+        let oom = || FluidError::OutOfMemory {
+            cells,
+            needed,
+            available,
+        };
+        if cells == 0 || cells as u64 >= u32::MAX as u64 {
+            return Err(oom());
+        }
+        let fit = (per_binding / per_direction) as usize;
+        if fit == 0 {
+            return Err(oom());
+        }
+        let buffers = Q.div_ceil(fit.min(Q));
+        let directions_per_buffer = Q.div_ceil(buffers);
+        if storage_bindings_needed(buffers) > limits.max_storage_buffers_per_shader_stage {
+            return Err(oom());
+        }
+        Ok(Self {
+            cells: cells as u32,
+            directions_per_buffer,
+            buffers,
+        })
+    }
+
+    /// (buffer, offset in units of `cells`) of direction i.
+    pub fn slot(&self, i: usize) -> (usize, usize) {
+        (
+            i / self.directions_per_buffer,
+            i % self.directions_per_buffer,
+        )
+    }
+
+    /// Directions stored in buffer b.
+    pub fn directions_in(&self, b: usize) -> std::ops::Range<usize> {
+        let start = b * self.directions_per_buffer;
+        start..(start + self.directions_per_buffer).min(Q)
+    }
+
+    /// Size in bytes of buffer b.
+    pub fn buffer_bytes(&self, b: usize) -> u64 {
+        self.directions_in(b).len() as u64 * self.cells as u64 * VALUE_BYTES
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn lavapipe() -> MemoryLimits {
+        MemoryLimits {
+            max_storage_buffer_binding_size: 128 << 20,
+            max_buffer_size: u32::MAX as u64,
+            max_storage_buffers_per_shader_stage: 16,
+        }
+    }
+
+    #[test]
+    fn small_grids_use_one_buffer_and_large_ones_split_by_whole_directions() {
+        let l = PopulationLayout::plan(&Grid::new(64, 64, 64), &lavapipe()).expect("64^3 fits");
+        assert_eq!((l.buffers, l.directions_per_buffer), (1, 19));
+        let l = PopulationLayout::plan(&Grid::new(140, 140, 140), &lavapipe())
+            .expect("140^3 fits split");
+        assert_eq!(l.buffers, 2);
+        assert!((0..l.buffers).all(|b| l.buffer_bytes(b) <= 128 << 20));
+        let covered: usize = (0..l.buffers).map(|b| l.directions_in(b).len()).sum();
+        assert_eq!(covered, Q);
+    }
+
+    #[test]
+    fn a_grid_whose_single_direction_exceeds_a_binding_is_out_of_memory() {
+        let err =
+            PopulationLayout::plan(&Grid::new(400, 400, 400), &lavapipe()).expect_err("too big");
+        match err {
+            FluidError::OutOfMemory { cells, needed, .. } => {
+                assert_eq!(cells, 64_000_000);
+                assert_eq!(needed, 2 * 19 * 4 * 64_000_000);
+            }
+            other => panic!("expected OutOfMemory, got {other}"),
+        }
+    }
+}

@@ -1,0 +1,427 @@
+//! The shader generator: fills the WGSL templates in shaders/ with code written out for each of
+//! the 19 D3Q19 directions, taken from `crate::lattice` (the single source of the constants).
+//!
+//! Why generate: lavapipe (and other software adapters) neither unroll `for q in 0..19` loops nor
+//! keep private arrays in registers; the same kernel ran 25 times faster with the directions written
+//! out (DESIGN.md). The templates hold the structure of each kernel (bindings, indexing, the
+//! physics formulas that do not depend on the direction); this module writes only the per-direction
+//! lines, from one place, so that no lattice constant is ever copied into shaders/ by hand.
+//! It builds strings and nothing else: no wgpu, no device. `tests/gpu_shaders_validate.rs` parses and
+//! validates every variant with naga.
+
+use super::buffers::PopulationLayout;
+use crate::fluid::NO_UPSTREAM;
+use crate::lattice::{C, OPPOSITE, Q, W};
+use std::fmt::Write;
+
+/// Threads per workgroup of every kernel.
+pub const WORKGROUP_SIZE: u32 = 64;
+
+const COMMON: &str = include_str!("../../../shaders/common.wgsl");
+const STREAM_COLLIDE: &str = include_str!("../../../shaders/stream_collide.wgsl");
+const BOUNCE_BACK_LINKS: &str = include_str!("../../../shaders/bounce_back_links.wgsl");
+const UPDATE_FIELDS: &str = include_str!("../../../shaders/update_fields.wgsl");
+
+/// Which collision body the stream-collide pipeline is specialised for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum OperatorKind {
+    /// BGK or TRT: rates `omega_plus`, `omega_minus` of the uniform.
+    TwoRate,
+    /// The Ladd operator: eigenvalues `lambda_shear`, `lambda_bulk` of the uniform.
+    Ladd,
+}
+
+/// The WGSL source of `stream_collide` for a population layout and an operator.
+pub fn stream_collide(layout: &PopulationLayout, op: OperatorKind) -> String {
+    let s = layout.buffers as u32;
+    let mut pull = String::new();
+    for (i, c) in C.iter().enumerate() {
+        let pick = |v: i32, m: &str, p: &str, o: &str| match v {
+            1 => m.to_string(),
+            -1 => p.to_string(),
+            _ => o.to_string(),
+        };
+        let src = format!(
+            "{} + nx * ({} + ny * {})",
+            pick(c[0], "xm", "xp", "x"),
+            pick(c[1], "ym", "yp", "y"),
+            pick(c[2], "zm", "zp", "z")
+        );
+        writeln!(
+            pull,
+            "    let g{i} = {};",
+            access(layout, "src", i, &format!("({src})"))
+        )
+        .expect("write to String");
+    }
+    let collide = match op {
+        OperatorKind::TwoRate => collide_two_rate(),
+        OperatorKind::Ladd => collide_ladd(),
+    };
+    let mut store = String::new();
+    for i in 0..Q {
+        writeln!(store, "    {} = h{i};", access(layout, "dst", i, "cell"))
+            .expect("write to String");
+    }
+    fill(
+        STREAM_COLLIDE,
+        &[
+            ("COMMON", common()),
+            ("SRC_BINDINGS", bindings(layout, "src", 2, "read")),
+            ("DST_BINDINGS", bindings(layout, "dst", 2 + s, "read_write")),
+            ("PULL", pull),
+            ("COLLIDE", collide),
+            ("STORE", store),
+            ("WORKGROUP_SIZE", WORKGROUP_SIZE.to_string()),
+        ],
+    )
+}
+
+/// The WGSL source of `bounce_back_links` for a population layout.
+pub fn bounce_back_links(layout: &PopulationLayout) -> String {
+    let terms: Vec<String> = (0..Q)
+        .map(|i| access(layout, "lattice", i, "cell"))
+        .collect();
+    let drho = format!("    let drho = {};\n", terms.join(" + "));
+    let mut dynamic = String::from(
+        "// Population i of a cell for a direction known only at run time.\n\
+         fn population(i: u32, cell: u32) -> f32 {\n    let n = params.cells;\n    switch i {\n",
+    );
+    for i in 0..Q {
+        writeln!(
+            dynamic,
+            "        case {i}u: {{ return {}; }}",
+            access(layout, "lattice", i, "cell")
+        )
+        .expect("write");
+    }
+    dynamic.push_str("        default: { return 0.0; }\n    }\n}\n\n");
+    dynamic.push_str("fn set_population(i: u32, cell: u32, value: f32) {\n    let n = params.cells;\n    switch i {\n");
+    for i in 0..Q {
+        writeln!(
+            dynamic,
+            "        case {i}u: {{ {} = value; }}",
+            access(layout, "lattice", i, "cell")
+        )
+        .expect("write");
+    }
+    dynamic.push_str("        default: {}\n    }\n}\n");
+    fill(
+        BOUNCE_BACK_LINKS,
+        &[
+            ("COMMON", common()),
+            (
+                "LATTICE_BINDINGS",
+                bindings(layout, "lattice", 3, "read_write"),
+            ),
+            ("DYNAMIC_ACCESS", dynamic),
+            ("DRHO_AT_CELL", drho),
+            ("WORKGROUP_SIZE", WORKGROUP_SIZE.to_string()),
+        ],
+    )
+}
+
+/// The WGSL source of `update_fields` for a population layout.
+pub fn update_fields(layout: &PopulationLayout) -> String {
+    let s = layout.buffers as u32;
+    let mut load = String::new();
+    for i in 0..Q {
+        writeln!(
+            load,
+            "    let g{i} = {};",
+            access(layout, "lattice", i, "cell")
+        )
+        .expect("write to String");
+    }
+    let first_field = 1 + s;
+    fill(
+        UPDATE_FIELDS,
+        &[
+            ("COMMON", common()),
+            ("LATTICE_BINDINGS", bindings(layout, "lattice", 1, "read")),
+            ("FIELD_BINDING", first_field.to_string()),
+            ("FIELD_BINDING_1", (first_field + 1).to_string()),
+            ("FIELD_BINDING_2", (first_field + 2).to_string()),
+            ("FIELD_BINDING_3", (first_field + 3).to_string()),
+            ("LOAD_AT_CELL", load),
+            ("MOMENTS", moments()),
+            ("WORKGROUP_SIZE", WORKGROUP_SIZE.to_string()),
+        ],
+    )
+}
+
+/// Binding numbers used by each kernel, for the host's bind-group layouts.
+pub mod binding {
+    pub const PARAMS: u32 = 0;
+    pub const STREAM_SOLID: u32 = 1;
+    pub const STREAM_SRC: u32 = 2;
+    pub const LINKS: u32 = 1;
+    pub const LINK_FORCES: u32 = 2;
+    pub const LINK_LATTICE: u32 = 3;
+    pub const FIELDS_LATTICE: u32 = 1;
+}
+
+fn common() -> String {
+    fill(
+        COMMON,
+        &[
+            ("NO_UPSTREAM", NO_UPSTREAM.to_string()),
+            ("WORKGROUP_SIZE", WORKGROUP_SIZE.to_string()),
+            ("LATTICE_FUNCTIONS", lattice_functions()),
+        ],
+    )
+}
+
+/// Replaces every `{{KEY}}` of a template. A placeholder without a value, or a value without a
+/// placeholder, is a bug of this module and panics (the naga test exercises every template).
+fn fill(template: &str, subs: &[(&str, String)]) -> String {
+    let mut out = template.to_string();
+    for (key, value) in subs {
+        let marker = format!("{{{{{key}}}}}");
+        assert!(
+            out.contains(&marker),
+            "template has no placeholder {marker}"
+        );
+        out = out.replace(&marker, value);
+    }
+    if let Some(pos) = out.find("{{") {
+        let end = out[pos..].find("}}").map_or(out.len(), |e| pos + e + 2);
+        panic!("placeholder {} was left unfilled", &out[pos..end]);
+    }
+    out
+}
+
+/// One storage binding declaration per population buffer.
+fn bindings(layout: &PopulationLayout, name: &str, first: u32, access: &str) -> String {
+    let mut s = String::new();
+    for b in 0..layout.buffers as u32 {
+        writeln!(
+            s,
+            "@group(0) @binding({}) var<storage, {access}> {name}{b}: array<f32>;",
+            first + b
+        )
+        .expect("write");
+    }
+    s
+}
+
+/// The storage expression of population `i` at `cell` (a WGSL expression; `n` is the cell count).
+fn access(layout: &PopulationLayout, name: &str, i: usize, cell: &str) -> String {
+    let (b, o) = layout.slot(i);
+    if o == 0 {
+        format!("{name}{b}[{cell}]")
+    } else {
+        format!("{name}{b}[{o}u * n + {cell}]")
+    }
+}
+
+/// An f32 literal that parses back to exactly `x as f32`.
+fn f32_lit(x: f64) -> String {
+    format!("{:?}f", x as f32)
+}
+
+/// `sum_i s_i g_i` written out, for integer coefficients in {-1, 0, 1}.
+fn signed_sum(coef: impl Fn(usize) -> i32, var: &str) -> String {
+    let mut s = String::new();
+    for i in 0..Q {
+        match coef(i) {
+            0 => {}
+            1 if s.is_empty() => write!(s, "{var}{i}").expect("write"),
+            1 => write!(s, " + {var}{i}").expect("write"),
+            -1 if s.is_empty() => write!(s, "-{var}{i}").expect("write"),
+            -1 => write!(s, " - {var}{i}").expect("write"),
+            other => panic!("coefficient {other} is not a D3Q19 velocity component"),
+        }
+    }
+    if s.is_empty() { "0.0".into() } else { s }
+}
+
+/// c_i . (vx, vy, vz) written out for direction i.
+fn dot_c(i: usize, v: [&str; 3]) -> String {
+    let mut s = String::new();
+    for a in 0..3 {
+        match C[i][a] {
+            0 => {}
+            1 if s.is_empty() => s.push_str(v[a]),
+            1 => write!(s, " + {}", v[a]).expect("write"),
+            -1 if s.is_empty() => write!(s, "-{}", v[a]).expect("write"),
+            -1 => write!(s, " - {}", v[a]).expect("write"),
+            _ => unreachable!("D3Q19 components are -1, 0 or 1"),
+        }
+    }
+    if s.is_empty() {
+        "0.0".into()
+    } else {
+        format!("({s})")
+    }
+}
+
+/// drho and j of `g0..g18` (twin of `collide::moments`).
+fn moments() -> String {
+    let mut s = String::new();
+    writeln!(s, "    let drho = {};", signed_sum(|_| 1, "g")).expect("write");
+    for (a, name) in ["jx", "jy", "jz"].iter().enumerate() {
+        writeln!(s, "    let {name} = {};", signed_sum(|i| C[i][a], "g")).expect("write");
+    }
+    s
+}
+
+/// Guo-forced velocity and the products both operators use.
+fn velocity_block() -> String {
+    "    let rho = rho0 + drho;\n\
+     \x20   let ux = (jx + 0.5 * fx) / rho;\n\
+     \x20   let uy = (jy + 0.5 * fy) / rho;\n\
+     \x20   let uz = (jz + 0.5 * fz) / rho;\n"
+        .into()
+}
+
+/// BGK / TRT with the Guo force (twin of `collide::collide_two_rate`), pair by pair (i, OPPOSITE[i]).
+fn collide_two_rate() -> String {
+    let mut s = moments();
+    s.push_str(&velocity_block());
+    s.push_str(
+        "    let uu = ux * ux + uy * uy + uz * uz;\n\
+         \x20   let uf = ux * fx + uy * fy + uz * fz;\n\
+         \x20   let wp = params.omega_plus;\n\
+         \x20   let wm = params.omega_minus;\n\
+         \x20   let fp = 1.0 - 0.5 * wp;\n\
+         \x20   let fm = 1.0 - 0.5 * wm;\n",
+    );
+    let w0 = f32_lit(W[0]);
+    writeln!(
+        s,
+        "    let h0 = g0 - wp * (g0 - {w0} * (drho + rho * (-1.5 * uu))) + fp * {w0} * (-3.0 * uf);"
+    )
+    .expect("write");
+    let mut i = 1;
+    while i < Q {
+        let o = OPPOSITE[i];
+        assert_eq!(
+            o,
+            i + 1,
+            "the generator pairs each direction with the next one"
+        );
+        let w = f32_lit(W[i]);
+        writeln!(
+            s,
+            "    {{\n\
+             \x20       let cu = {cu};\n\
+             \x20       let cf = {cf};\n\
+             \x20       let gp = 0.5 * (g{i} + g{o});\n\
+             \x20       let gm = 0.5 * (g{i} - g{o});\n\
+             \x20       let ep = {w} * (drho + rho * (4.5 * cu * cu - 1.5 * uu));\n\
+             \x20       let em = {w} * rho * 3.0 * cu;\n\
+             \x20       let even = -wp * (gp - ep) + fp * {w} * (-3.0 * uf + 9.0 * cu * cf);\n\
+             \x20       let odd = -wm * (gm - em) + fm * {w} * 3.0 * cf;\n\
+             \x20       h{i} = g{i} + even + odd;\n\
+             \x20       h{o} = g{o} + even - odd;\n\
+             \x20   }}",
+            cu = dot_c(i, ["ux", "uy", "uz"]),
+            cf = dot_c(i, ["fx", "fy", "fz"]),
+        )
+        .expect("write");
+        i += 2;
+    }
+    declare_outputs(s)
+}
+
+/// `var h1..h18` declared before the pair blocks that assign them.
+fn declare_outputs(body: String) -> String {
+    let mut s = String::new();
+    for i in 1..Q {
+        writeln!(s, "    var h{i}: f32;").expect("write");
+    }
+    s + &body
+}
+
+/// The Ladd operator (twin of `collide::collide_ladd`): rebuild from drho, j + F and the relaxed
+/// second moment; the kinetic modes come out zero.
+fn collide_ladd() -> String {
+    let mut s = moments();
+    // Second moment of the deviations, order xx, yy, zz, xy, xz, yz.
+    let pairs = [(0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)];
+    let names = ["xx", "yy", "zz", "xy", "xz", "yz"];
+    for (k, &(a, b)) in pairs.iter().enumerate() {
+        let coef = |i: usize| if i == 0 { 0 } else { C[i][a] * C[i][b] };
+        writeln!(s, "    let p{} = {};", names[k], signed_sum(coef, "g")).expect("write");
+    }
+    s.push_str(&velocity_block());
+    s.push_str(
+        "    let third = 1.0 / 3.0;\n\
+         \x20   let ls = params.lambda_shear;\n\
+         \x20   let lb = params.lambda_bulk;\n\
+         \x20   let uxx = ux * ux;\n    let uyy = uy * uy;\n    let uzz = uz * uz;\n\
+         \x20   let uxy = ux * uy;\n    let uxz = ux * uz;\n    let uyz = uy * uz;\n\
+         \x20   let fxx = 2.0 * ux * fx;\n    let fyy = 2.0 * uy * fy;\n    let fzz = 2.0 * uz * fz;\n\
+         \x20   let fxy = ux * fy + uy * fx;\n    let fxz = ux * fz + uz * fx;\n    let fyz = uy * fz + uz * fy;\n\
+         \x20   let nxx = pxx - drho * third - rho * uxx;\n\
+         \x20   let nyy = pyy - drho * third - rho * uyy;\n\
+         \x20   let nzz = pzz - drho * third - rho * uzz;\n\
+         \x20   let nxy = pxy - rho * uxy;\n    let nxz = pxz - rho * uxz;\n    let nyz = pyz - rho * uyz;\n\
+         \x20   let tr = nxx + nyy + nzz;\n\
+         \x20   let tr_f = fxx + fyy + fzz;\n\
+         \x20   let shear = 1.0 + ls;\n    let bulk = 1.0 + lb;\n\
+         \x20   let shear_f = 1.0 + 0.5 * ls;\n    let bulk_f = 1.0 + 0.5 * lb;\n\
+         \x20   let iso = tr * third;\n    let iso_f = tr_f * third;\n\
+         \x20   let qxx = rho * uxx + shear * (nxx - iso) + bulk * iso + shear_f * (fxx - iso_f) + bulk_f * iso_f;\n\
+         \x20   let qyy = rho * uyy + shear * (nyy - iso) + bulk * iso + shear_f * (fyy - iso_f) + bulk_f * iso_f;\n\
+         \x20   let qzz = rho * uzz + shear * (nzz - iso) + bulk * iso + shear_f * (fzz - iso_f) + bulk_f * iso_f;\n\
+         \x20   let qxy = rho * uxy + shear * nxy + shear_f * fxy;\n\
+         \x20   let qxz = rho * uxz + shear * nxz + shear_f * fxz;\n\
+         \x20   let qyz = rho * uyz + shear * nyz + shear_f * fyz;\n\
+         \x20   let q_tr = qxx + qyy + qzz;\n\
+         \x20   let jsx = jx + fx;\n    let jsy = jy + fy;\n    let jsz = jz + fz;\n",
+    );
+    for (i, c) in C.iter().enumerate() {
+        let mut pcc: Vec<String> = Vec::new();
+        for (a, n) in ["qxx", "qyy", "qzz"].iter().enumerate() {
+            if c[a] != 0 {
+                pcc.push((*n).to_string());
+            }
+        }
+        for (k, &(a, b)) in pairs.iter().enumerate().skip(3) {
+            match c[a] * c[b] {
+                0 => {}
+                1 => pcc.push(format!("2.0 * q{}", names[k])),
+                _ => pcc.push(format!("-2.0 * q{}", names[k])),
+            }
+        }
+        let w = f32_lit(W[i]);
+        let cj = dot_c(i, ["jsx", "jsy", "jsz"]);
+        let body = if i == 0 {
+            "drho - 1.5 * q_tr".to_string()
+        } else {
+            format!(
+                "drho + 3.0 * {cj} + 4.5 * ({}) - 1.5 * q_tr",
+                pcc.join(" + ")
+            )
+        };
+        writeln!(s, "    let h{i} = {w} * ({body});").expect("write");
+    }
+    s
+}
+
+/// Switch functions giving c_i, w_i and OPPOSITE[i] for a run-time direction.
+fn lattice_functions() -> String {
+    let mut s = String::from(
+        "// Generated from src/lattice.rs.\nfn lattice_velocity(i: u32) -> vec3<f32> {\n    switch i {\n",
+    );
+    for (i, c) in C.iter().enumerate() {
+        writeln!(
+            s,
+            "        case {i}u: {{ return vec3<f32>({}.0, {}.0, {}.0); }}",
+            c[0], c[1], c[2]
+        )
+        .expect("write");
+    }
+    s.push_str("        default: { return vec3<f32>(0.0); }\n    }\n}\n\nfn lattice_weight(i: u32) -> f32 {\n    switch i {\n");
+    for (i, w) in W.iter().enumerate() {
+        writeln!(s, "        case {i}u: {{ return {}; }}", f32_lit(*w)).expect("write");
+    }
+    s.push_str("        default: { return 0.0; }\n    }\n}\n\nfn lattice_opposite(i: u32) -> u32 {\n    switch i {\n");
+    for (i, o) in OPPOSITE.iter().enumerate() {
+        writeln!(s, "        case {i}u: {{ return {o}u; }}").expect("write");
+    }
+    s.push_str("        default: { return 0u; }\n    }\n}\n");
+    s
+}

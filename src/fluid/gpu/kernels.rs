@@ -1,0 +1,97 @@
+//! The three compute pipelines of the fluid backend, compiled once from the generated WGSL, and the
+//! dispatch geometry they share. Holds no simulation state: the buffers they bind belong to
+//! `GpuFluid`, which builds the bind groups.
+
+use super::buffers::PopulationLayout;
+use super::codegen::{self, OperatorKind, WORKGROUP_SIZE};
+use crate::fluid::Relaxation;
+
+pub struct Kernels {
+    pub stream_collide: wgpu::ComputePipeline,
+    pub bounce_back_links: wgpu::ComputePipeline,
+    pub update_fields: wgpu::ComputePipeline,
+}
+
+pub fn operator_kind(relaxation: &Relaxation) -> OperatorKind {
+    match relaxation {
+        Relaxation::TwoRate { .. } => OperatorKind::TwoRate,
+        Relaxation::Ladd { .. } => OperatorKind::Ladd,
+    }
+}
+
+fn pipeline(device: &wgpu::Device, name: &str, source: String) -> wgpu::ComputePipeline {
+    let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+        label: Some(name),
+        source: wgpu::ShaderSource::Wgsl(source.into()),
+    });
+    device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+        label: Some(name),
+        layout: None,
+        module: &module,
+        entry_point: Some(name),
+        compilation_options: Default::default(),
+        cache: None,
+    })
+}
+
+impl Kernels {
+    pub fn new(device: &wgpu::Device, layout: &PopulationLayout, relaxation: &Relaxation) -> Self {
+        Self {
+            stream_collide: pipeline(
+                device,
+                "stream_collide",
+                codegen::stream_collide(layout, operator_kind(relaxation)),
+            ),
+            bounce_back_links: pipeline(
+                device,
+                "bounce_back_links",
+                codegen::bounce_back_links(layout),
+            ),
+            update_fields: pipeline(device, "update_fields", codegen::update_fields(layout)),
+        }
+    }
+}
+
+/// Workgroup counts (x, y) covering `threads`; y is used only past the per-dimension limit, and the
+/// kernels recover the linear index with `thread_index`.
+pub fn dispatch_size(threads: u32, max_per_dimension: u32) -> (u32, u32) {
+    let groups = threads.div_ceil(WORKGROUP_SIZE).max(1);
+    let x = groups.min(max_per_dimension);
+    (x, groups.div_ceil(x))
+}
+
+/// A bind group whose entries are whole buffers at bindings 0, 1, 2, ...
+pub fn bind_in_order(
+    device: &wgpu::Device,
+    label: &str,
+    pipeline: &wgpu::ComputePipeline,
+    buffers: &[&wgpu::Buffer],
+) -> wgpu::BindGroup {
+    let entries: Vec<wgpu::BindGroupEntry> = buffers
+        .iter()
+        .enumerate()
+        .map(|(i, b)| wgpu::BindGroupEntry {
+            binding: i as u32,
+            resource: b.as_entire_binding(),
+        })
+        .collect();
+    device.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: Some(label),
+        layout: &pipeline.get_bind_group_layout(0),
+        entries: &entries,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn dispatch_covers_every_thread_within_the_limit() {
+        assert_eq!(dispatch_size(0, 65535), (1, 1));
+        assert_eq!(dispatch_size(64, 65535), (1, 1));
+        assert_eq!(dispatch_size(65, 65535), (2, 1));
+        let (x, y) = dispatch_size(400 * 400 * 400, 65535);
+        assert!(x <= 65535 && (x as u64 * y as u64 * 64) >= 64_000_000);
+    }
+}

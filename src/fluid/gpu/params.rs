@@ -1,0 +1,67 @@
+//! The uniform block every fluid kernel reads, built from the backend's run parameters in one place.
+//! Keep in sync with `struct Params` in shaders/common.wgsl.
+
+use crate::fluid::{Grid, Relaxation};
+
+/// GPU uniform of the fluid kernels. Unused relaxation fields of the other operator are zero.
+/// Keep in sync with `struct Params` in shaders/common.wgsl.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct FluidParams {
+    pub nx: u32,
+    pub ny: u32,
+    pub nz: u32,
+    pub cells: u32,
+    pub rho0: f32,
+    pub omega_plus: f32,
+    pub omega_minus: f32,
+    pub link_count: u32,
+    pub lambda_shear: f32,
+    pub lambda_bulk: f32,
+    pub pad0: u32,
+    pub pad1: u32,
+    /// Body force density (x, y, z, unused).
+    pub force: [f32; 4],
+}
+
+const _: () = assert!(std::mem::size_of::<FluidParams>() == 64);
+const _: () = assert!(std::mem::offset_of!(FluidParams, rho0) == 16);
+const _: () = assert!(std::mem::offset_of!(FluidParams, link_count) == 28);
+const _: () = assert!(std::mem::offset_of!(FluidParams, lambda_shear) == 32);
+const _: () = assert!(std::mem::offset_of!(FluidParams, force) == 48);
+
+impl FluidParams {
+    pub fn new(
+        grid: &Grid,
+        relaxation: &Relaxation,
+        rho0: f64,
+        force: [f64; 3],
+        link_count: u32,
+    ) -> Self {
+        let (omega_plus, omega_minus, lambda_shear, lambda_bulk) = match *relaxation {
+            Relaxation::TwoRate {
+                omega_plus,
+                omega_minus,
+            } => (omega_plus, omega_minus, 0.0, 0.0),
+            Relaxation::Ladd {
+                lambda_shear,
+                lambda_bulk,
+            } => (0.0, 0.0, lambda_shear, lambda_bulk),
+        };
+        Self {
+            nx: grid.nx as u32,
+            ny: grid.ny as u32,
+            nz: grid.nz as u32,
+            cells: grid.cells() as u32,
+            rho0: rho0 as f32,
+            omega_plus: omega_plus as f32,
+            omega_minus: omega_minus as f32,
+            link_count,
+            lambda_shear: lambda_shear as f32,
+            lambda_bulk: lambda_bulk as f32,
+            pad0: 0,
+            pad1: 0,
+            force: [force[0] as f32, force[1] as f32, force[2] as f32, 0.0],
+        }
+    }
+}

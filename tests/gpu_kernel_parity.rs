@@ -1,0 +1,186 @@
+//! Each GPU kernel against its CPU twin in f64, on random valid inputs: random small deviations in
+//! every cell of a small walled grid with a spherical obstacle, and random links (random q in (0, 1],
+//! random wall velocities). One kernel per test, so a mismatch points at one WGSL file.
+//!
+//! Tolerance: both sides start from the same f32-representable inputs, so the difference is the
+//! f32 round-off of one kernel. Outputs are of size <= 0.02 (ulp ~ 2e-9) but are formed from
+//! rho = rho0 + drho ~ 1 (ulp 1.2e-7) times small velocities, and sums of 19 terms; a few roundings
+//! of that size give a few 1e-9. The bound 3e-8 (a quarter ulp of 1) leaves a margin of about 4 over
+//! the worst measured on lavapipe (3.4e-9 stream_collide, 7.8e-9 density) while a wrong coefficient,
+//! sign or index shows up at >= 1e-5.
+
+mod gpu_support;
+
+use ciliasim::fluid::collision::TRT_MAGIC_POISEUILLE;
+use ciliasim::fluid::cpu::{bounce_back_links, stream_collide, update_fields};
+use ciliasim::fluid::geometry::Shape;
+use ciliasim::fluid::gpu::{GpuFluid, Kernel};
+use ciliasim::fluid::links::{Layout, build_static_walls};
+use ciliasim::fluid::{Collision, FluidSetup, FluidSolver, Link, NO_UPSTREAM, Relaxation};
+use gpu_support::{Rng, assert_close, gpu_or_skip, population_index, random_populations};
+
+const TOL: f64 = 3e-8;
+const RHO0: f64 = 1.0;
+const FORCE: [f64; 3] = [2e-5, -1e-5, 3e-6];
+
+fn scene() -> (Layout, Vec<bool>, Vec<Link>) {
+    let layout = Layout::new([10, 9, 8], [true, false, true], [[[0.0; 3]; 2]; 3]);
+    let sphere = Shape::Sphere {
+        center: [5.2, 4.6, 3.9],
+        radius: 2.1,
+    };
+    let walls = build_static_walls(&layout, &[sphere]);
+    let mut rng = Rng::new(7);
+    let links = walls
+        .links
+        .iter()
+        .map(|l| Link {
+            q: (0.02 + 0.98 * rng.uniform()) as f32,
+            wall_velocity: [
+                rng.sym(0.02) as f32,
+                rng.sym(0.02) as f32,
+                rng.sym(0.02) as f32,
+            ],
+            ..*l
+        })
+        .collect();
+    (layout, walls.solid, links)
+}
+
+fn setup(layout: &Layout, solid: &[bool], relaxation: Relaxation) -> FluidSetup {
+    FluidSetup {
+        grid: layout.grid,
+        solid: solid.to_vec(),
+        relaxation,
+        rho0: RHO0,
+        body_force: FORCE,
+    }
+}
+
+fn operators() -> [Collision; 3] {
+    [
+        Collision::Bgk { tau: 0.8 },
+        Collision::Trt {
+            tau: 0.62,
+            magic: TRT_MAGIC_POISEUILLE,
+        },
+        Collision::Ladd {
+            lambda_shear: -1.3,
+            lambda_bulk: -0.7,
+        },
+    ]
+}
+
+#[test]
+fn stream_collide_matches_its_cpu_twin_for_every_operator() {
+    let Some(mut device) = gpu_or_skip("stream_collide parity") else {
+        return;
+    };
+    let (layout, solid, _) = scene();
+    let grid = layout.grid;
+    for op in operators() {
+        let relax = Relaxation::from(op);
+        let mut gpu =
+            GpuFluid::with_device(device, setup(&layout, &solid, relax)).expect("GPU backend");
+        let g = random_populations(grid.cells(), 0.05, 11);
+        gpu.set_populations(&g).expect("upload");
+        gpu.run_kernels(&[Kernel::StreamCollide])
+            .expect("stream_collide");
+        let got = gpu.populations().expect("read back");
+        let mut want = g.clone();
+        stream_collide::stream_collide(&grid, &solid, &g, &mut want, &relax, RHO0, FORCE);
+        // Solid cells are untouched on both sides: the CPU output keeps the input there, the GPU's
+        // other lattice holds zeros; compare fluid cells only.
+        let n = grid.cells();
+        let fluid: Vec<usize> = (0..19 * n).filter(|k| !solid[k % n]).collect();
+        let pick = |v: &[f64]| fluid.iter().map(|&k| v[k]).collect::<Vec<_>>();
+        let at = population_index(grid);
+        assert_close(
+            &format!("stream_collide {}", op.name()),
+            &pick(&want),
+            &pick(&got),
+            TOL,
+            |k| at(fluid[k]),
+        );
+        device = gpu.into_device();
+    }
+}
+
+#[test]
+fn bounce_back_links_matches_its_cpu_twin_with_random_q_and_wall_velocities() {
+    let Some(device) = gpu_or_skip("bounce_back_links parity") else {
+        return;
+    };
+    let (layout, solid, links) = scene();
+    assert!(links.iter().any(|l| l.q < 0.5) && links.iter().any(|l| l.q >= 0.5));
+    assert!(
+        links.iter().any(|l| l.upstream == NO_UPSTREAM)
+            || links.iter().all(|l| l.upstream != NO_UPSTREAM)
+    );
+    let grid = layout.grid;
+    let relax = Relaxation::from(operators()[0]);
+    let mut gpu =
+        GpuFluid::with_device(device, setup(&layout, &solid, relax)).expect("GPU backend");
+    let g = random_populations(grid.cells(), 0.05, 23);
+    gpu.set_populations(&g).expect("upload");
+    gpu.set_links(&links).expect("links are valid");
+    gpu.run_kernels(&[Kernel::BounceBackLinks])
+        .expect("bounce_back_links");
+    let got = gpu.populations().expect("read back");
+    let mut forces_gpu = Vec::new();
+    gpu.link_forces(&mut forces_gpu).expect("forces");
+
+    let mut want = g.clone();
+    let mut forces = vec![[0.0f32; 4]; links.len()];
+    bounce_back_links::bounce_back_links(&grid, &links, &mut want, &mut forces, RHO0);
+    assert_close(
+        "bounce_back_links populations",
+        &want,
+        &got,
+        TOL,
+        population_index(grid),
+    );
+    let flat = |f: &mut dyn Iterator<Item = f64>| f.collect::<Vec<f64>>();
+    let want_f = flat(
+        &mut forces
+            .iter()
+            .flat_map(|f| [f[0] as f64, f[1] as f64, f[2] as f64]),
+    );
+    let got_f = flat(&mut forces_gpu.iter().flat_map(|f| f.iter().copied()));
+    // The CPU twin rounds its f64 force to f32 as well, so the same bound holds.
+    assert_close("bounce_back_links forces", &want_f, &got_f, TOL, |k| {
+        format!("link {} axis {}", k / 3, k % 3)
+    });
+}
+
+#[test]
+fn update_fields_matches_its_cpu_twin() {
+    let Some(device) = gpu_or_skip("update_fields parity") else {
+        return;
+    };
+    let (layout, solid, _) = scene();
+    let grid = layout.grid;
+    let relax = Relaxation::from(operators()[2]);
+    let mut gpu =
+        GpuFluid::with_device(device, setup(&layout, &solid, relax)).expect("GPU backend");
+    let g = random_populations(grid.cells(), 0.05, 5);
+    gpu.set_populations(&g).expect("upload");
+    let got = gpu.fields().expect("fields");
+    let want = update_fields::update_fields(&grid, &solid, &g, RHO0, FORCE);
+    let at = |k: usize| format!("cell {k} {:?}", grid.coords(k % grid.cells()));
+    assert_close(
+        "update_fields density",
+        &want.density,
+        &got.density,
+        TOL,
+        at,
+    );
+    let flat = |v: &[[f64; 3]]| v.iter().flatten().copied().collect::<Vec<f64>>();
+    assert_close(
+        "update_fields velocity",
+        &flat(&want.velocity),
+        &flat(&got.velocity),
+        TOL,
+        |k| format!("cell {} {:?} axis {}", k / 3, grid.coords(k / 3), k % 3),
+    );
+}
