@@ -159,6 +159,11 @@ impl GpuDevice {
         &self.adapter
     }
 
+    /// The adapter's own limits, which the device was opened with.
+    pub fn limits(&self) -> &wgpu::Limits {
+        &self.limits
+    }
+
     /// Turns the first uncaptured GPU error since the last check into a [`FluidError::Gpu`].
     pub(crate) fn check(&self) -> Result<(), FluidError> {
         match self

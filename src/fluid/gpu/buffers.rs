@@ -62,9 +62,9 @@ impl PopulationLayout {
             .max_storage_buffers_per_shader_stage
             .saturating_sub(1))
             / 2) as u64;
-        // What the adapter can bind for the two lattices, in whole directions.
-        let available =
-            2 * (max_buffers * (per_binding / per_direction.max(1))).min(Q as u64) * per_direction;
+        // What the storage bindings the kernels may use can hold for the two lattices (a lattice
+        // never needs more than one binding per direction).
+        let available = 2 * max_buffers.min(Q as u64) * per_binding;
         let oom = || FluidError::OutOfMemory {
             cells,
             needed,

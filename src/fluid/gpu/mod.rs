@@ -187,6 +187,11 @@ impl GpuFluid {
         self.gpu.adapter()
     }
 
+    /// The device this backend runs on.
+    pub fn device(&self) -> &GpuDevice {
+        &self.gpu
+    }
+
     /// Gives the device back, so that another lattice can be built on it without reopening it.
     pub fn into_device(self) -> GpuDevice {
         self.gpu
