@@ -5,5 +5,6 @@
 //! architecture: `fluid` (LB backends), `solid` (lattice-spring bodies), `scene` (input files),
 //! `sim` (the stepper assembled from a scene), `output` (HDF5 and XDMF). See README.md.
 
+pub mod bench;
 pub mod fluid;
 pub mod lattice;

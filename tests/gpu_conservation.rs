@@ -189,3 +189,46 @@ fn the_backend_reports_its_adapter() {
         l.max_storage_buffers_per_shader_stage
     );
 }
+
+/// Many steps encoded in one submission (what `GpuFluid::steps` and the benches use) must give
+/// bit for bit what one submission per step gives: wgpu must order the dispatches with barriers.
+#[test]
+fn batched_steps_equal_one_submission_per_step_bit_for_bit() {
+    let Some(device) = gpu_or_skip("batched steps") else {
+        return;
+    };
+    let layout = Layout::new([8, 10, 6], [true, false, true], [[[0.01, 0.0, 0.0]; 2]; 3]);
+    let walls = build_static_walls(
+        &layout,
+        &[Shape::Sphere {
+            center: [4.0, 5.0, 3.0],
+            radius: 2.2,
+        }],
+    );
+    let setup = FluidSetup {
+        solid: walls.solid,
+        ..periodic(
+            layout.grid,
+            Collision::Ladd {
+                lambda_shear: -1.4,
+                lambda_bulk: -1.0,
+            },
+            [1e-5, 0.0, 0.0],
+        )
+    };
+    let mut one = GpuFluid::with_device(device, setup.clone()).expect("GPU");
+    one.set_links(&walls.links).expect("links");
+    for _ in 0..40 {
+        one.step().expect("step");
+    }
+    let mut batched = GpuFluid::with_device(one.device().clone(), setup).expect("GPU");
+    batched.set_links(&walls.links).expect("links");
+    batched.steps(40).expect("steps");
+    let (a, b) = (
+        one.populations().expect("read"),
+        batched.populations().expect("read"),
+    );
+    assert_close("batched vs single steps", &a, &b, 0.0, |k| {
+        format!("population {k}")
+    });
+}

@@ -17,6 +17,8 @@ pub struct AdapterSummary {
     pub driver_info: String,
     /// Whether it is a software rasteriser running on the CPU (lavapipe reports DeviceType::Cpu).
     pub software: bool,
+    /// Whether it is a real GPU (discrete, integrated or virtual).
+    pub hardware: bool,
 }
 
 impl AdapterSummary {
@@ -28,6 +30,7 @@ impl AdapterSummary {
             driver: info.driver.clone(),
             driver_info: info.driver_info.clone(),
             software: is_software(info.device_type),
+            hardware: is_hardware(info.device_type),
         }
     }
 }
@@ -79,13 +82,13 @@ pub fn list_adapters() -> Vec<AdapterSummary> {
 
 /// Whether a hardware GPU is present (what `--backend auto` asks before preferring the GPU).
 pub fn hardware_gpu_present() -> bool {
-    list_adapters()
-        .iter()
-        .any(|a| !a.software && a.device_type != format!("{:?}", wgpu::DeviceType::Other))
+    list_adapters().iter().any(|a| a.hardware)
 }
 
 /// An open device: the adapter, its own limits, device and queue, and the first uncaptured GPU
 /// error (reported by the next call of the backend rather than panicking in a callback).
+/// Clones share the device, so several lattices can live on one device.
+#[derive(Clone)]
 pub struct GpuDevice {
     pub(crate) adapter: AdapterSummary,
     pub(crate) limits: wgpu::Limits,

@@ -1,0 +1,253 @@
+//! Throughput of the fluid backends: million lattice updates per second (MLUPS) and the memory
+//! bandwidth that implies, per backend, precision, grid size and collision operator. Used by the
+//! `ciliasim bench` command and by benches/fluid_throughput.rs.
+//!
+//! The scene is a periodic box under a small body force (every cell is a fluid cell, no links), so
+//! the numbers measure the bulk stream-collide step that dominates every run. Bandwidth assumes the
+//! minimum traffic of a cell update, reading and writing 19 populations: 2 * 19 * sizeof(value)
+//! bytes. Timing only; nothing here asserts a speed.
+
+use crate::fluid::cpu::CpuFluid;
+use crate::fluid::gpu::{GpuDevice, GpuFluid};
+use crate::fluid::{Collision, FluidError, FluidSetup, FluidSolver, Grid, Relaxation};
+use crate::lattice::Q;
+use std::time::Instant;
+
+/// A backend and precision to measure.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BenchBackend {
+    CpuF32,
+    CpuF64,
+    /// The wgpu backend (f32) on the adapter [`GpuDevice::open`] picks.
+    Gpu,
+}
+
+impl BenchBackend {
+    pub fn name(&self) -> &'static str {
+        match self {
+            BenchBackend::CpuF32 | BenchBackend::CpuF64 => "cpu",
+            BenchBackend::Gpu => "gpu",
+        }
+    }
+
+    pub fn precision(&self) -> &'static str {
+        match self {
+            BenchBackend::CpuF32 | BenchBackend::Gpu => "f32",
+            BenchBackend::CpuF64 => "f64",
+        }
+    }
+
+    /// Bytes of one stored population value.
+    pub fn value_bytes(&self) -> usize {
+        match self {
+            BenchBackend::CpuF32 | BenchBackend::Gpu => 4,
+            BenchBackend::CpuF64 => 8,
+        }
+    }
+}
+
+/// What to measure.
+#[derive(Clone, Debug)]
+pub struct BenchConfig {
+    pub backends: Vec<BenchBackend>,
+    /// Grid sizes (nx, ny, nz).
+    pub sizes: Vec<[usize; 3]>,
+    pub collisions: Vec<Collision>,
+    /// Steps run before timing (pipeline compilation, caches, thread pools).
+    pub warmup_steps: usize,
+    /// Each measurement runs whole batches of steps until at least this long.
+    pub min_seconds: f64,
+}
+
+impl Default for BenchConfig {
+    fn default() -> Self {
+        Self {
+            backends: vec![
+                BenchBackend::CpuF32,
+                BenchBackend::CpuF64,
+                BenchBackend::Gpu,
+            ],
+            sizes: vec![[64, 64, 64], [96, 96, 96], [140, 140, 140]],
+            collisions: vec![
+                Collision::Bgk { tau: 0.8 },
+                Collision::Trt {
+                    tau: 0.8,
+                    magic: crate::fluid::collision::TRT_MAGIC_POISEUILLE,
+                },
+                Collision::Ladd {
+                    lambda_shear: -1.25,
+                    lambda_bulk: -1.0,
+                },
+            ],
+            warmup_steps: 3,
+            min_seconds: 2.0,
+        }
+    }
+}
+
+/// One measurement.
+#[derive(Clone, Debug)]
+pub struct BenchRow {
+    pub backend: &'static str,
+    pub precision: &'static str,
+    /// The device: CPU thread count or the GPU adapter.
+    pub device: String,
+    pub size: [usize; 3],
+    pub collision: &'static str,
+    pub steps: usize,
+    pub seconds: f64,
+    /// Million fluid-cell updates per second.
+    pub mlups: f64,
+    /// Achieved bandwidth at the minimum 2 * 19 * sizeof(value) bytes per cell update, GB/s.
+    pub bandwidth_gb_s: f64,
+}
+
+impl BenchRow {
+    pub const HEADER: &'static str =
+        "backend precision  grid          collision     steps  seconds    MLUPS   GB/s  device";
+}
+
+impl std::fmt::Display for BenchRow {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let [x, y, z] = self.size;
+        write!(
+            f,
+            "{:<7} {:<9}  {:<12}  {:<10} {:>8} {:>8.2} {:>8.2} {:>6.2}  {}",
+            self.backend,
+            self.precision,
+            format!("{x}x{y}x{z}"),
+            self.collision,
+            self.steps,
+            self.seconds,
+            self.mlups,
+            self.bandwidth_gb_s,
+            self.device
+        )
+    }
+}
+
+/// The benchmark scene: a periodic box at rest under a small body force.
+pub fn scene(size: [usize; 3], collision: Collision) -> FluidSetup {
+    let grid = Grid::new(size[0], size[1], size[2]);
+    FluidSetup {
+        grid,
+        solid: vec![false; grid.cells()],
+        relaxation: Relaxation::from(collision),
+        rho0: 1.0,
+        body_force: [1e-6, 0.0, 0.0],
+    }
+}
+
+/// A backend under measurement: steps in batches, and waits for them.
+enum Runner {
+    Cpu(Box<dyn FluidSolver>),
+    Gpu(Box<GpuFluid>),
+}
+
+impl Runner {
+    fn open(backend: BenchBackend, setup: FluidSetup) -> Result<Self, FluidError> {
+        Ok(match backend {
+            BenchBackend::CpuF32 => Runner::Cpu(Box::new(CpuFluid::<f32>::new(setup)?)),
+            BenchBackend::CpuF64 => Runner::Cpu(Box::new(CpuFluid::<f64>::new(setup)?)),
+            BenchBackend::Gpu => {
+                Runner::Gpu(Box::new(GpuFluid::with_device(GpuDevice::open()?, setup)?))
+            }
+        })
+    }
+
+    fn describe(&self) -> String {
+        match self {
+            Runner::Cpu(s) => s.describe(),
+            Runner::Gpu(g) => g.adapter_info().to_string(),
+        }
+    }
+
+    /// Runs `steps` steps and returns when they are finished.
+    fn run(&mut self, steps: usize) -> Result<(), FluidError> {
+        match self {
+            Runner::Cpu(s) => (0..steps).try_for_each(|_| s.step()),
+            Runner::Gpu(g) => {
+                g.steps(steps)?;
+                g.finish()
+            }
+        }
+    }
+}
+
+/// Measures one backend on one grid with one operator.
+pub fn measure(
+    backend: BenchBackend,
+    size: [usize; 3],
+    collision: Collision,
+    warmup_steps: usize,
+    min_seconds: f64,
+) -> Result<BenchRow, FluidError> {
+    let setup = scene(size, collision);
+    let cells = setup.grid.cells();
+    let mut runner = Runner::open(backend, setup)?;
+    runner.run(warmup_steps.max(1))?;
+    // Calibrate a batch to about a tenth of the measurement, then run whole batches.
+    let t = Instant::now();
+    runner.run(1)?;
+    let one = t.elapsed().as_secs_f64().max(1e-6);
+    let batch = ((0.1 * min_seconds / one).ceil() as usize).clamp(1, 500);
+    let mut steps = 0;
+    let start = Instant::now();
+    while steps == 0 || start.elapsed().as_secs_f64() < min_seconds {
+        runner.run(batch)?;
+        steps += batch;
+    }
+    let seconds = start.elapsed().as_secs_f64();
+    let mlups = cells as f64 * steps as f64 / seconds / 1e6;
+    Ok(BenchRow {
+        backend: backend.name(),
+        precision: backend.precision(),
+        device: runner.describe(),
+        size,
+        collision: collision.name(),
+        steps,
+        seconds,
+        mlups,
+        bandwidth_gb_s: mlups * 1e6 * (2 * Q * backend.value_bytes()) as f64 / 1e9,
+    })
+}
+
+/// Measures every combination of the configuration, grid by grid.
+pub fn run(cfg: &BenchConfig) -> Result<Vec<BenchRow>, FluidError> {
+    let mut rows = Vec::new();
+    for &size in &cfg.sizes {
+        for &collision in &cfg.collisions {
+            for &backend in &cfg.backends {
+                rows.push(measure(
+                    backend,
+                    size,
+                    collision,
+                    cfg.warmup_steps,
+                    cfg.min_seconds,
+                )?);
+            }
+        }
+    }
+    Ok(rows)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_short_cpu_measurement_reports_consistent_throughput_and_bandwidth() {
+        let row = measure(
+            BenchBackend::CpuF64,
+            [8, 8, 8],
+            Collision::Bgk { tau: 1.0 },
+            1,
+            0.01,
+        )
+        .expect("cpu runs");
+        assert!(row.steps > 0 && row.mlups > 0.0);
+        let expect = row.mlups * 1e6 * 2.0 * 19.0 * 8.0 / 1e9;
+        assert!((row.bandwidth_gb_s - expect).abs() < 1e-12 * expect.max(1.0));
+        assert!(row.to_string().contains("8x8x8"));
+    }
+}
