@@ -29,6 +29,13 @@ struct Link {
     q: f32,
 }
 
+// Grid dimensions as pipeline-overridable constants, set when the pipeline is created for one
+// lattice: the index arithmetic of stream_collide then divides by constants, which the compiler
+// turns into multiplications (a run-time u32 division per cell is costly on software adapters).
+override grid_nx: u32;
+override grid_ny: u32;
+override grid_nz: u32;
+
 // Marks a link without a fluid upstream cell; keep in sync with `NO_UPSTREAM` in src/fluid/mod.rs.
 const NO_UPSTREAM: u32 = {{NO_UPSTREAM}}u;
 

@@ -12,17 +12,17 @@
 
 @compute @workgroup_size({{WORKGROUP_SIZE}})
 fn stream_collide(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
+    let nx = grid_nx;
+    let ny = grid_ny;
+    let nz = grid_nz;
+    let n = nx * ny * nz;
     let cell = thread_index(gid, groups);
-    if cell >= params.cells {
+    if cell >= n {
         return;
     }
     if solid[cell] != 0u {
         return;
     }
-    let n = params.cells;
-    let nx = params.nx;
-    let ny = params.ny;
-    let nz = params.nz;
     let x = cell % nx;
     let yz = cell / nx;
     let y = yz % ny;

@@ -4,7 +4,7 @@
 
 use super::buffers::PopulationLayout;
 use super::codegen::{self, OperatorKind, WORKGROUP_SIZE};
-use crate::fluid::Relaxation;
+use crate::fluid::{Grid, Relaxation};
 
 pub struct Kernels {
     pub stream_collide: wgpu::ComputePipeline,
@@ -19,35 +19,61 @@ pub fn operator_kind(relaxation: &Relaxation) -> OperatorKind {
     }
 }
 
-fn pipeline(device: &wgpu::Device, name: &str, source: String) -> wgpu::ComputePipeline {
+fn pipeline(
+    device: &wgpu::Device,
+    name: &str,
+    source: String,
+    grid: &Grid,
+) -> wgpu::ComputePipeline {
     let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
         label: Some(name),
         source: wgpu::ShaderSource::Wgsl(source.into()),
     });
+    // Keep in sync with the `override grid_*` constants of shaders/common.wgsl.
+    let constants = [
+        ("grid_nx", grid.nx as f64),
+        ("grid_ny", grid.ny as f64),
+        ("grid_nz", grid.nz as f64),
+    ];
     device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
         label: Some(name),
         layout: None,
         module: &module,
         entry_point: Some(name),
-        compilation_options: Default::default(),
+        compilation_options: wgpu::PipelineCompilationOptions {
+            constants: &constants,
+            ..Default::default()
+        },
         cache: None,
     })
 }
 
 impl Kernels {
-    pub fn new(device: &wgpu::Device, layout: &PopulationLayout, relaxation: &Relaxation) -> Self {
+    pub fn new(
+        device: &wgpu::Device,
+        grid: &Grid,
+        layout: &PopulationLayout,
+        relaxation: &Relaxation,
+    ) -> Self {
         Self {
             stream_collide: pipeline(
                 device,
                 "stream_collide",
                 codegen::stream_collide(layout, operator_kind(relaxation)),
+                grid,
             ),
             bounce_back_links: pipeline(
                 device,
                 "bounce_back_links",
                 codegen::bounce_back_links(layout),
+                grid,
             ),
-            update_fields: pipeline(device, "update_fields", codegen::update_fields(layout)),
+            update_fields: pipeline(
+                device,
+                "update_fields",
+                codegen::update_fields(layout),
+                grid,
+            ),
         }
     }
 }

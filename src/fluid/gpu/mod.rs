@@ -135,7 +135,7 @@ impl GpuFluid {
         });
         gpu.queue
             .write_buffer(&solid_buffer, 0, bytemuck::cast_slice(&flags));
-        let kernels = Kernels::new(device, &layout, &setup.relaxation);
+        let kernels = Kernels::new(device, &grid, &layout, &setup.relaxation);
         let stream_group = |k: usize| {
             let mut b: Vec<&wgpu::Buffer> = vec![&params_buffer, &solid_buffer];
             b.extend(lattices[k].iter());
