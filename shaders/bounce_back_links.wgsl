@@ -8,7 +8,7 @@
 
 @group(0) @binding(0) var<uniform> params: Params;
 @group(0) @binding(1) var<storage, read> links: array<Link>;
-@group(0) @binding(2) var<storage, read_write> forces: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read_write> forces: array<LinkForce>;
 {{LATTICE_BINDINGS}}
 
 {{DYNAMIC_ACCESS}}
@@ -47,5 +47,5 @@ fn bounce_back_links(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num
     }
     set_population(k, link.target_cell, reflected);
     let m = gi + reflected - 2.0 * w * drho;
-    forces[index] = vec4<f32>(m * ci.x, m * ci.y, m * ci.z, 0.0);
+    forces[index] = LinkForce(m * ci.x, m * ci.y, m * ci.z, 0.0);
 }

@@ -36,6 +36,10 @@ override grid_nx: u32;
 override grid_ny: u32;
 override grid_nz: u32;
 
+// The momentum-exchange force of one link (x, y, z, unused); keep in sync with `LinkForce` in
+// src/fluid/mod.rs.
+alias LinkForce = vec4<f32>;
+
 // Marks a link without a fluid upstream cell; keep in sync with `NO_UPSTREAM` in src/fluid/mod.rs.
 const NO_UPSTREAM: u32 = {{NO_UPSTREAM}}u;
 

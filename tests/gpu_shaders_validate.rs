@@ -60,3 +60,73 @@ fn the_stream_collide_kernel_has_no_loops_over_directions() {
         }
     }
 }
+
+/// Offsets of the members of a WGSL struct as naga lays them out, and its size.
+fn wgsl_layout(source: &str, name: &str) -> (Vec<(String, u32)>, u32) {
+    let module = naga::front::wgsl::parse_str(source).expect("generated WGSL parses");
+    for (_, ty) in module.types.iter() {
+        if ty.name.as_deref() == Some(name)
+            && let naga::TypeInner::Struct { members, span } = &ty.inner
+        {
+            let m = members
+                .iter()
+                .map(|m| (m.name.clone().unwrap_or_default(), m.offset))
+                .collect();
+            return (m, *span);
+        }
+    }
+    panic!("struct {name} not found in the generated WGSL");
+}
+
+/// The structs shared by host and kernels have the same member offsets and size on both sides
+/// (the host side asserts its own offsets at compile time; this checks the WGSL side against it).
+#[test]
+fn host_and_wgsl_structs_have_the_same_layout() {
+    use ciliasim::fluid::Link;
+    use ciliasim::fluid::gpu::params::FluidParams;
+    use std::mem::{offset_of, size_of};
+    let src = codegen::bounce_back_links(&layouts()[0]);
+    let (params, span) = wgsl_layout(&src, "Params");
+    let want: Vec<(String, u32)> = [
+        ("nx", offset_of!(FluidParams, nx)),
+        ("ny", offset_of!(FluidParams, ny)),
+        ("nz", offset_of!(FluidParams, nz)),
+        ("cells", offset_of!(FluidParams, cells)),
+        ("rho0", offset_of!(FluidParams, rho0)),
+        ("omega_plus", offset_of!(FluidParams, omega_plus)),
+        ("omega_minus", offset_of!(FluidParams, omega_minus)),
+        ("link_count", offset_of!(FluidParams, link_count)),
+        ("lambda_shear", offset_of!(FluidParams, lambda_shear)),
+        ("lambda_bulk", offset_of!(FluidParams, lambda_bulk)),
+        ("pad0", offset_of!(FluidParams, pad0)),
+        ("pad1", offset_of!(FluidParams, pad1)),
+        ("force", offset_of!(FluidParams, force)),
+    ]
+    .into_iter()
+    .map(|(n, o)| (n.to_string(), o as u32))
+    .collect();
+    assert_eq!(
+        params, want,
+        "Params in shaders/common.wgsl differs from FluidParams"
+    );
+    assert_eq!(span as usize, size_of::<FluidParams>());
+
+    let (link, span) = wgsl_layout(&src, "Link");
+    let want: Vec<(String, u32)> = [
+        ("cell", offset_of!(Link, cell)),
+        ("dir", offset_of!(Link, dir)),
+        ("upstream", offset_of!(Link, upstream)),
+        // `target` is the host name; WGSL calls it target_cell.
+        ("target_cell", offset_of!(Link, target)),
+        ("wall_velocity", offset_of!(Link, wall_velocity)),
+        ("q", offset_of!(Link, q)),
+    ]
+    .into_iter()
+    .map(|(n, o)| (n.to_string(), o as u32))
+    .collect();
+    assert_eq!(
+        link, want,
+        "Link in shaders/common.wgsl differs from fluid::Link"
+    );
+    assert_eq!(span as usize, size_of::<Link>());
+}

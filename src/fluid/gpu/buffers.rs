@@ -31,6 +31,24 @@ pub struct MemoryLimits {
     pub max_storage_buffers_per_shader_stage: u32,
 }
 
+impl MemoryLimits {
+    /// Bytes one population buffer may hold. Element indices are u32 in the kernels, so bindings
+    /// past 4 GiB would overflow them.
+    pub fn per_binding(&self) -> u64 {
+        self.max_storage_buffer_binding_size
+            .min(self.max_buffer_size)
+            .min(u32::MAX as u64)
+    }
+
+    /// What the storage bindings the kernels may use can hold for the two lattices: stream_collide
+    /// binds both lattices and the solid mask, and a lattice never needs more than one binding per
+    /// direction. This is the "available" figure of [`FluidError::OutOfMemory`].
+    pub fn population_capacity(&self) -> u64 {
+        let max_buffers = (self.max_storage_buffers_per_shader_stage.saturating_sub(1) / 2) as u64;
+        2 * max_buffers.min(Q as u64) * self.per_binding()
+    }
+}
+
 impl From<&wgpu::Limits> for MemoryLimits {
     fn from(l: &wgpu::Limits) -> Self {
         Self {
@@ -52,19 +70,9 @@ impl PopulationLayout {
     pub fn plan(grid: &Grid, limits: &MemoryLimits) -> Result<Self, FluidError> {
         let cells = grid.cells();
         let needed = grid.population_bytes(VALUE_BYTES as usize);
-        // Element indices are u32 in the kernels; bindings past 4 GiB would overflow them.
-        let per_binding = limits
-            .max_storage_buffer_binding_size
-            .min(limits.max_buffer_size)
-            .min(u32::MAX as u64);
+        let per_binding = limits.per_binding();
         let per_direction = cells as u64 * VALUE_BYTES;
-        let max_buffers = ((limits
-            .max_storage_buffers_per_shader_stage
-            .saturating_sub(1))
-            / 2) as u64;
-        // What the storage bindings the kernels may use can hold for the two lattices (a lattice
-        // never needs more than one binding per direction).
-        let available = 2 * max_buffers.min(Q as u64) * per_binding;
+        let available = limits.population_capacity();
         let oom = || FluidError::OutOfMemory {
             cells,
             needed,

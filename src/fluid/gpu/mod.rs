@@ -114,7 +114,7 @@ impl GpuFluid {
             return Err(FluidError::OutOfMemory {
                 cells: n,
                 needed,
-                available: 0,
+                available: MemoryLimits::from(&gpu.limits).population_capacity(),
             });
         }
         let params = FluidParams::new(&grid, &setup.relaxation, setup.rho0, setup.body_force, 0);
