@@ -232,3 +232,36 @@ fn batched_steps_equal_one_submission_per_step_bit_for_bit() {
         format!("population {k}")
     });
 }
+
+/// Past 65535 workgroups of 64 threads (4.19 million cells) the dispatch spreads over two
+/// dimensions. 168^3 cells (4.7 million, three population buffers on lavapipe) at rest under a
+/// body force F must all reach the same velocity: after k steps j* = k F in every cell, so
+/// u = (j* - F/2) / rho = 1.5 F at k = 2 with rho = 1. A cell that no thread updated stays at rest.
+#[test]
+fn every_cell_of_a_grid_beyond_one_dispatch_dimension_is_updated() {
+    let Some(device) = gpu_or_skip("two-dimensional dispatch") else {
+        return;
+    };
+    let force = 1e-5;
+    let grid = Grid::new(168, 168, 168);
+    let setup = periodic(grid, Collision::Bgk { tau: 0.9 }, [force, 0.0, 0.0]);
+    let mut gpu = GpuFluid::with_device(device, setup).expect("168^3 should fit when split");
+    eprintln!("168^3: {:?}", gpu.layout());
+    gpu.steps(2).expect("steps");
+    let f = gpu.fields().expect("fields");
+    // f32 rounding of j and rho: a few ulp of F.
+    let bad: Vec<usize> = (0..grid.cells())
+        .filter(|&c| {
+            (f.velocity[c][0] - 1.5 * force).abs() > 1e-3 * force || f.velocity[c][1] != 0.0
+        })
+        .collect();
+    assert!(
+        bad.is_empty(),
+        "{} cells did not reach u = 1.5 F; first: {:?}",
+        bad.len(),
+        bad.iter()
+            .take(5)
+            .map(|&c| (grid.coords(c), f.velocity[c]))
+            .collect::<Vec<_>>()
+    );
+}
