@@ -36,6 +36,9 @@ pub enum Kernel {
 }
 
 /// The GPU fluid backend.
+///
+/// `step` returns once the step is queued (at most `MAX_IN_FLIGHT` = 4 submissions wait ahead of
+/// the GPU); every read-back waits for the queued work. GPU errors are reported by the next call.
 pub struct GpuFluid {
     gpu: GpuDevice,
     grid: Grid,
@@ -64,7 +67,14 @@ pub struct GpuFluid {
     links: LinkExchange,
     fields: Option<FieldBuffers>,
     download: Download,
+    /// Submissions not yet known to be finished, oldest first; bounded by [`MAX_IN_FLIGHT`].
+    in_flight: std::collections::VecDeque<wgpu::SubmissionIndex>,
 }
+
+/// How many step submissions may be queued ahead of the GPU. A stepper that never reads back
+/// would otherwise queue work without bound; a few in flight keep the GPU busy while the CPU
+/// records the next one.
+const MAX_IN_FLIGHT: usize = 4;
 
 /// The four field arrays `update_fields` writes, and their bind groups (one per lattice).
 struct FieldBuffers {
@@ -165,6 +175,7 @@ impl GpuFluid {
             links,
             fields: None,
             download: Download::default(),
+            in_flight: std::collections::VecDeque::new(),
         })
     }
 
@@ -255,7 +266,18 @@ impl GpuFluid {
             }
             self.current = current;
         }
-        self.gpu.queue.submit([enc.finish()]);
+        let index = self.gpu.queue.submit([enc.finish()]);
+        self.in_flight.push_back(index);
+        while self.in_flight.len() > MAX_IN_FLIGHT {
+            let oldest = self.in_flight.pop_front().expect("the queue is not empty");
+            self.gpu
+                .device
+                .poll(wgpu::PollType::Wait {
+                    submission_index: Some(oldest),
+                    timeout: None,
+                })
+                .map_err(|e| FluidError::Gpu(format!("waiting for a step failed: {e}")))?;
+        }
         self.gpu.check()
     }
 
@@ -268,7 +290,8 @@ impl GpuFluid {
     }
 
     /// Blocks until the queued steps are done (for timing).
-    pub fn finish(&self) -> Result<(), FluidError> {
+    pub fn finish(&mut self) -> Result<(), FluidError> {
+        self.in_flight.clear();
         self.gpu.wait()
     }
 
