@@ -111,7 +111,31 @@ fn info() -> Result<()> {
         "  cpu   reference backend, f32 and f64, {} threads",
         rayon::current_num_threads()
     );
-    println!("  gpu   {}", ciliasim::fluid::gpu::unavailable());
+    let adapters = ciliasim::fluid::gpu::list_adapters();
+    if adapters.is_empty() {
+        println!("  gpu   {}", ciliasim::fluid::gpu::adapter::INSTALL_HINT);
+    } else {
+        println!("  gpu   f32, on the first of these adapters (hardware preferred to software):");
+        for a in &adapters {
+            println!(
+                "        {} [{} {}] driver {} {}{}",
+                a.name,
+                a.backend,
+                a.device_type,
+                a.driver,
+                a.driver_info,
+                if a.software { " (software)" } else { "" }
+            );
+        }
+    }
+    println!(
+        "  auto  {}",
+        if ciliasim::fluid::gpu::hardware_gpu_present() {
+            "gpu (a hardware GPU is present)"
+        } else {
+            "cpu in f64 (no hardware GPU; use --backend gpu for the software adapter)"
+        }
+    );
     Ok(())
 }
 
@@ -234,7 +258,7 @@ mod output {
         let meta = RunMetadata {
             version: env!("CARGO_PKG_VERSION").into(),
             backend: sim.backend_description(),
-            precision: plan.precision.map(|p| p.name()).unwrap_or("f64").into(),
+            precision: sim.precision().into(),
             device: sim.backend_description(),
             scene_name: plan.name.clone(),
             scene_text: src.text.clone(),

@@ -158,6 +158,8 @@ pub enum FluidError {
 pub trait FluidSolver {
     /// A short description: backend, precision and device.
     fn describe(&self) -> String;
+    /// The precision the populations are stored and collided in ("f32" or "f64").
+    fn precision(&self) -> &'static str;
     fn grid(&self) -> Grid;
     /// Replaces the link list. Forces reported afterwards are in the order of this list.
     fn set_links(&mut self, links: &[Link]) -> Result<(), FluidError>;

@@ -71,30 +71,57 @@ pub fn open_backend(
         rho0: plan.rho0,
         body_force: plan.body_force_at(0.0),
     };
-    let mut fluid: Box<dyn FluidSolver> = match choice {
-        BackendChoice::Gpu => return Err(crate::fluid::gpu::unavailable()),
-        BackendChoice::Cpu | BackendChoice::Auto => {
-            match plan.precision.unwrap_or(Precision::F64) {
-                Precision::F64 => Box::new(cpu_with_initial_flow::<f64>(setup, plan)?),
-                Precision::F32 => Box::new(cpu_with_initial_flow::<f32>(setup, plan)?),
-            }
+    let gpu_wanted = match choice {
+        BackendChoice::Gpu => true,
+        // Without a hardware GPU the CPU backend is preferred to a software adapter: lavapipe
+        // was only ~1.6x faster on 2 cores (README, throughput) and cannot run f64.
+        BackendChoice::Auto => {
+            crate::fluid::gpu::hardware_gpu_present() && plan.precision != Some(Precision::F64)
+        }
+        BackendChoice::Cpu => false,
+    };
+    let mut fluid: Box<dyn FluidSolver> = if gpu_wanted {
+        if plan.precision == Some(Precision::F64) {
+            return Err(FluidError::Gpu(
+                "the GPU backend computes in f32; the scene asks for fluid.precision = \"f64\""
+                    .into(),
+            ));
+        }
+        Box::new(crate::fluid::gpu::GpuFluid::new(setup)?)
+    } else {
+        match plan.precision.unwrap_or(Precision::F64) {
+            Precision::F64 => Box::new(CpuFluid::<f64>::new(setup)?),
+            Precision::F32 => Box::new(CpuFluid::<f32>::new(setup)?),
         }
     };
+    let u = plan.initial_velocity;
+    if u != [0.0; 3] {
+        fluid.set_populations(&equilibrium_populations(
+            &plan.layout.grid,
+            &walls.solid,
+            plan.rho0,
+            u,
+        ))?;
+    }
     fluid.set_links(&walls.links)?;
     Ok(fluid)
 }
 
-fn cpu_with_initial_flow<T: crate::fluid::cpu::Real>(
-    setup: FluidSetup,
-    plan: &Plan,
-) -> Result<CpuFluid<T>, FluidError> {
-    let rho0 = setup.rho0;
-    let mut f = CpuFluid::<T>::new(setup)?;
-    let u = plan.initial_velocity;
-    if u != [0.0; 3] {
-        f.set_equilibrium(|_| rho0, |_| u);
+/// Population deviations of a uniform flow at rest density (zero in solid cells).
+fn equilibrium_populations(
+    grid: &crate::fluid::Grid,
+    solid: &[bool],
+    rho0: f64,
+    u: [f64; 3],
+) -> Vec<f64> {
+    let n = grid.cells();
+    let mut g = vec![0.0; crate::lattice::Q * n];
+    for c in (0..n).filter(|c| !solid[*c]) {
+        for i in 0..crate::lattice::Q {
+            g[i * n + c] = crate::fluid::cpu::collide::equilibrium(i, 0.0, rho0, u);
+        }
     }
-    Ok(f)
+    g
 }
 
 impl Simulation {
@@ -114,6 +141,10 @@ impl Simulation {
 
     pub fn step_count(&self) -> u64 {
         self.step
+    }
+
+    pub fn precision(&self) -> &'static str {
+        self.fluid.precision()
     }
 
     pub fn backend_description(&self) -> String {

@@ -131,6 +131,10 @@ impl<T: Real> FluidSolver for CpuFluid<T> {
         )
     }
 
+    fn precision(&self) -> &'static str {
+        T::NAME
+    }
+
     fn grid(&self) -> Grid {
         self.grid
     }
