@@ -49,6 +49,21 @@ enum Command {
     },
     /// List the fluid backends and GPU adapters available on this machine.
     Info,
+    /// Measure fluid throughput (MLUPS and achieved bandwidth) per backend, grid and operator.
+    Bench {
+        /// Backends: any of cpu-f32, cpu-f64, gpu (default: all that are available).
+        #[arg(long, value_delimiter = ',')]
+        backend: Vec<String>,
+        /// Cubic grid edges, e.g. 64,96,140 (default 64,96,140).
+        #[arg(long, value_delimiter = ',')]
+        size: Vec<usize>,
+        /// Collision operators: any of bgk, trt, ladd (default all three).
+        #[arg(long, value_delimiter = ',')]
+        collision: Vec<String>,
+        /// Minimum seconds of timed steps per measurement.
+        #[arg(long, default_value_t = 3.0)]
+        seconds: f64,
+    },
 }
 
 fn main() -> Result<()> {
@@ -64,6 +79,12 @@ fn main() -> Result<()> {
         } => run(scene, backend, out, steps, quiet),
         Command::Check { scene } => check(scene),
         Command::Info => info(),
+        Command::Bench {
+            backend,
+            size,
+            collision,
+            seconds,
+        } => run_bench(backend, size, collision, seconds),
     }
 }
 
