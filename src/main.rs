@@ -160,6 +160,73 @@ fn info() -> Result<()> {
     Ok(())
 }
 
+fn run_bench(
+    backends: Vec<String>,
+    sizes: Vec<usize>,
+    collisions: Vec<String>,
+    seconds: f64,
+) -> Result<()> {
+    use ciliasim::bench::{BenchBackend, BenchConfig, BenchRow};
+    use ciliasim::fluid::Collision;
+    let mut cfg = BenchConfig::default();
+    if !backends.is_empty() {
+        cfg.backends = backends
+            .iter()
+            .map(|b| match b.as_str() {
+                "cpu-f32" => Ok(BenchBackend::CpuF32),
+                "cpu-f64" => Ok(BenchBackend::CpuF64),
+                "gpu" => Ok(BenchBackend::Gpu),
+                other => bail!("--backend {other}: allowed are cpu-f32, cpu-f64, gpu"),
+            })
+            .collect::<Result<_>>()?;
+    } else if ciliasim::fluid::gpu::list_adapters().is_empty() {
+        eprintln!("no GPU adapter: benchmarking the CPU backend only");
+        cfg.backends.retain(|b| *b != BenchBackend::Gpu);
+    }
+    if !sizes.is_empty() {
+        cfg.sizes = sizes.iter().map(|&n| [n, n, n]).collect();
+    }
+    if !collisions.is_empty() {
+        let tau = 0.8;
+        cfg.collisions = collisions
+            .iter()
+            .map(|c| match c.as_str() {
+                "bgk" => Ok(Collision::Bgk { tau }),
+                "trt" => Ok(Collision::Trt {
+                    tau,
+                    magic: ciliasim::fluid::collision::TRT_MAGIC_POISEUILLE,
+                }),
+                "ladd" => Ok(Collision::Ladd {
+                    lambda_shear: -1.0 / tau,
+                    lambda_bulk: -1.0,
+                }),
+                other => bail!("--collision {other}: allowed are bgk, trt, ladd"),
+            })
+            .collect::<Result<_>>()?;
+    }
+    if seconds.is_nan() || seconds <= 0.0 {
+        bail!("--seconds must be positive");
+    }
+    cfg.min_seconds = seconds;
+    println!("{}", BenchRow::HEADER);
+    for &size in &cfg.sizes {
+        for &collision in &cfg.collisions {
+            for &backend in &cfg.backends {
+                let row = ciliasim::bench::measure(
+                    backend,
+                    size,
+                    collision,
+                    cfg.warmup_steps,
+                    cfg.min_seconds,
+                )
+                .with_context(|| format!("benchmark of {} at {size:?}", backend.name()))?;
+                println!("{row}");
+            }
+        }
+    }
+    Ok(())
+}
+
 fn run(
     scene: Option<PathBuf>,
     backend: Option<String>,
