@@ -118,6 +118,29 @@ fn check(scene: Option<PathBuf>) -> Result<()> {
         plan.collision.viscosity()
     );
     println!("obstacles  {}", plan.shapes.len());
+    if let Some(b) = &plan.bodies {
+        if let Some((spec, pattern)) = &b.cilia {
+            println!(
+                "cilia      {} x {} at spacing {}, L = {}, b = {}, E = {}, tilt {} deg",
+                pattern.count[0],
+                pattern.count[1],
+                pattern.spacing,
+                spec.length,
+                spec.width,
+                spec.youngs_modulus,
+                spec.tilt_deg
+            );
+        }
+        if let Some(a) = &b.actuation {
+            println!(
+                "actuation  a = {:.4e}, omega = {:.4e} (period {:.0} steps)",
+                a.amplitude(),
+                a.angular_frequency(),
+                a.period()
+            );
+        }
+        println!("particles  {}", b.particles.len());
+    }
     println!("steps      {}", plan.steps);
     println!("output     {}", plan.output_file.display());
     for w in &plan.warnings {
@@ -256,7 +279,18 @@ fn run(
         eprintln!("warning: {w}");
     }
     let fluid = open_backend(&plan, choice).context("opening the fluid backend")?;
-    let mut sim = Simulation::new(plan.clone(), fluid);
+    let mut sim = Simulation::new(plan.clone(), fluid).context("building the scene's bodies")?;
+    if let Some(solids) = sim.solids() {
+        let sp = solids.substeps();
+        eprintln!(
+            "solids: {} cilia, {} particles, {} Verlet substeps per fluid step (dt = {:.4}, stability limit {:.4})",
+            solids.cilia().len(),
+            solids.particles().len(),
+            sp.substeps,
+            sp.dt,
+            sp.dt_limit
+        );
+    }
     let mut rec = output::open(&plan, &src, &sim)?;
 
     let interrupted = Arc::new(AtomicBool::new(false));
@@ -284,6 +318,10 @@ fn run(
             let (d, _) = sim.diagnostics()?;
             rec.diagnostics(&d)?;
         }
+        let bodies_every = plan.bodies.as_ref().map(|b| b.record_every).unwrap_or(0);
+        if bodies_every > 0 {
+            rec.bodies(&sim)?;
+        }
         while sim.step_count() < plan.steps {
             if interrupted.load(Ordering::SeqCst) {
                 status = format!("interrupted at step {}", sim.step_count());
@@ -302,6 +340,9 @@ fn run(
                 if snap_due {
                     rec.snapshot(n, &plan, &fields)?;
                 }
+            }
+            if sim.due(bodies_every) {
+                rec.bodies(&sim)?;
             }
             if n.is_multiple_of(50) || last {
                 let secs = start.elapsed().as_secs_f64();
@@ -399,6 +440,35 @@ mod output {
                 .as_mut()
                 .expect("the recorder should be open until finish");
             r.write_snapshot(step, step as f64, &density, &velocity)?;
+            Ok(())
+        }
+
+        /// One record of every body: tip positions, particle centre, velocity and force, and the
+        /// sampled node positions, each as a row of an extendable series under /bodies.
+        pub fn bodies(&mut self, sim: &Simulation) -> Result<()> {
+            let Some(solids) = sim.solids() else {
+                return Ok(());
+            };
+            let r = self
+                .recorder
+                .as_mut()
+                .expect("the recorder should be open until finish");
+            r.append_series("bodies", "step", &[sim.step_count() as f64])?;
+            if !solids.cilia().is_empty() {
+                r.append_series("bodies/cilia", "tip_position", &solids.tip_positions())?;
+            }
+            for (i, p) in solids.particle_states().iter().enumerate() {
+                let g = format!("bodies/particle_{i}");
+                r.append_series(&g, "center", &p.center.to_array())?;
+                r.append_series(&g, "velocity", &p.velocity.to_array())?;
+                r.append_series(&g, "force", &p.force.to_array())?;
+            }
+            let bodies = solids.cilia().len() + solids.particles().len();
+            for b in 0..bodies {
+                if let Some(x) = solids.sampled_nodes(b) {
+                    r.append_series("bodies/nodes", &format!("body_{b}"), &x)?;
+                }
+            }
             Ok(())
         }
 

@@ -164,3 +164,58 @@ fn an_interrupted_run_leaves_a_readable_file_that_says_where_it_stopped() {
         "diagnostics recorded before the interrupt are kept"
     );
 }
+
+#[test]
+fn a_run_with_bodies_records_tips_particle_and_sampled_nodes_at_the_body_cadence() {
+    let dir = tempfile::tempdir().expect("temporary directory");
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/cilia_solids.toml");
+    let out = dir.path().join("bodies.h5");
+    let status = Command::new(BIN)
+        .args([
+            "run",
+            scene.to_str().expect("utf-8"),
+            "--quiet",
+            "--steps",
+            "100",
+            "--out",
+            out.to_str().expect("utf-8"),
+        ])
+        .stderr(Stdio::null())
+        .status()
+        .expect("the binary runs");
+    assert!(status.success());
+    let file = hdf5::File::open(&out).expect("reopens");
+    // bodies_every = 10 over 100 steps: records at 0, 10, ..., 100.
+    let steps: Vec<f64> = file
+        .dataset("bodies/step")
+        .expect("steps")
+        .read_raw()
+        .expect("read");
+    assert_eq!(steps, (0..=10).map(|k| 10.0 * k as f64).collect::<Vec<_>>());
+    assert_eq!(
+        file.dataset("bodies/cilia/tip_position")
+            .expect("tips")
+            .shape(),
+        vec![11, 4 * 3]
+    );
+    for name in ["center", "velocity", "force"] {
+        let d = file
+            .dataset(&format!("bodies/particle_0/{name}"))
+            .expect("particle series");
+        assert_eq!(d.shape(), vec![11, 3], "{name}");
+    }
+    let c: Vec<f64> = file
+        .dataset("bodies/particle_0/center")
+        .expect("center")
+        .read_raw()
+        .expect("read");
+    // The particle starts at its scene centre (geodesic nodes are symmetric about it).
+    for (a, want) in [12.0, 22.0, 12.0].iter().enumerate() {
+        assert!((c[a] - want).abs() < 1e-9, "centre[{a}] = {}", c[a]);
+    }
+    // node_stride = 8: a cilium of 4 x 4 x 13 = 208 nodes gives 26 sampled nodes.
+    assert_eq!(
+        file.dataset("bodies/nodes/body_0").expect("nodes").shape(),
+        vec![11, 26 * 3]
+    );
+}

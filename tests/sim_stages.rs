@@ -9,7 +9,7 @@ fn simulation(text: &str) -> Simulation {
     let src = SceneSource::parse(text, "test.toml").expect("scene parses");
     let plan = Plan::from_scene(&src).expect("scene is valid");
     let fluid = open_backend(&plan, BackendChoice::Cpu).expect("the CPU backend always opens");
-    Simulation::new(plan, fluid)
+    Simulation::new(plan, fluid).expect("a fluid-only scene builds")
 }
 
 const CHANNEL: &str = r#"
@@ -53,7 +53,7 @@ fn the_default_scene_runs_and_conserves_mass() {
     let src = SceneSource::default_scene();
     let plan = Plan::from_scene(&src).expect("default scene is valid");
     let fluid = open_backend(&plan, BackendChoice::Cpu).expect("CPU backend");
-    let mut sim = Simulation::new(plan, fluid);
+    let mut sim = Simulation::new(plan, fluid).expect("the default scene builds");
     let (d0, _) = sim.diagnostics().expect("finite initial state");
     for _ in 0..50 {
         sim.step().expect("a step of the default scene succeeds");

@@ -4,6 +4,7 @@
 //! [`plan`], so that the config a user writes, the derived parameters and the GPU uniforms stay
 //! three separate types converted in one place. Unknown keys are rejected everywhere.
 
+pub mod bodies;
 pub mod plan;
 
 use serde::Deserialize;
@@ -30,6 +31,21 @@ pub struct Scene {
     /// Fixed obstacles.
     #[serde(default, rename = "obstacle")]
     pub obstacles: Vec<ObstacleConfig>,
+    /// A square array of cilia tethered to the bottom wall (y = 0).
+    #[serde(default)]
+    pub cilia: Option<CiliaConfig>,
+    /// The oscillating tip force of the cilia.
+    #[serde(default)]
+    pub actuation: Option<ActuationConfig>,
+    /// Shell particles.
+    #[serde(default, rename = "particle")]
+    pub particles: Vec<ParticleConfig>,
+    /// The repulsive Morse contact between particles, cilia and walls (thesis defaults).
+    #[serde(default)]
+    pub contact: Option<crate::solid::MorseContact>,
+    /// Integration of the solids.
+    #[serde(default)]
+    pub solid: SolidConfig,
     #[serde(default)]
     pub run: RunConfig,
     #[serde(default)]
@@ -133,6 +149,82 @@ pub enum ObstacleConfig {
     Plane { point: [f64; 3], normal: [f64; 3] },
 }
 
+/// `[cilia]`: an array of identical cilia; every key but `pattern` defaults to the thesis's cilium.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CiliaConfig {
+    /// `{ count = [nx, nz], spacing = B, origin = [x, 0, z] }`: base centre of the first cilium.
+    pub pattern: crate::solid::SquarePattern,
+    /// Free length L (default 40).
+    pub length: Option<f64>,
+    /// Width b of the square section (default 4).
+    pub width: Option<f64>,
+    /// Lattice-spring node spacing (default 4/3).
+    pub node_spacing: Option<f64>,
+    /// Young's modulus E (default 1).
+    pub youngs_modulus: Option<f64>,
+    /// Solid density (default 1).
+    pub density: Option<f64>,
+    /// Tilt from the wall normal toward +x, degrees (default 0).
+    pub tilt_deg: Option<f64>,
+    /// "uniform" (the thesis's springs and masses, default) or "cell_shared".
+    pub surface_weighting: Option<crate::solid::SurfaceWeighting>,
+}
+
+/// `[actuation]`: the tip force a cos(omega t) on every cilium.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ActuationConfig {
+    /// Sperm number Sp = L (zeta omega / (E I))^(1/4); give this or `angular_frequency`.
+    pub sperm_number: Option<f64>,
+    /// Angular frequency omega, per LB step.
+    pub angular_frequency: Option<f64>,
+    /// Dimensionless amplitude A = a L^2 / (3 E I); give this or `force`.
+    pub amplitude: Option<f64>,
+    /// Force amplitude a, lattice units.
+    pub force: Option<f64>,
+    /// Direction of the force (default [1, 0, 0]).
+    #[serde(default = "x_axis")]
+    pub direction: [f64; 3],
+    /// Which E I converts Sp and A: "nominal" (E b^4 / 12, the thesis's, default) or "lattice"
+    /// (the bending stiffness the spring lattice really has, about twice as large).
+    #[serde(default = "default_stiffness")]
+    pub bending_stiffness: String,
+}
+
+fn x_axis() -> [f64; 3] {
+    [1.0, 0.0, 0.0]
+}
+fn default_stiffness() -> String {
+    "nominal".into()
+}
+
+/// `[[particle]]`: a shell particle of two concentric geodesic spheres.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ParticleConfig {
+    /// Centre at the start.
+    pub center: [f64; 3],
+    /// Outer radius R (default 10).
+    pub radius: Option<f64>,
+    /// Gap between the two spheres (default: the mean edge length, about 1.4 at R = 10).
+    pub thickness: Option<f64>,
+    /// Shell Young's modulus (default 5/18).
+    pub shell_modulus: Option<f64>,
+    /// Density (default 1).
+    pub density: Option<f64>,
+    /// Icosahedron subdivisions (default 3: 642 nodes a sphere).
+    pub subdivisions: Option<u32>,
+}
+
+/// `[solid]`: integration of the lattice-spring bodies.
+#[derive(Clone, Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SolidConfig {
+    /// Velocity-Verlet substeps per fluid step (default: from the stability bound with margin 1/2).
+    pub substeps: Option<i64>,
+}
+
 /// `[run]`: how long and where.
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -140,6 +232,9 @@ pub struct RunConfig {
     /// Number of LB steps (default 1000).
     #[serde(default = "default_steps")]
     pub steps: i64,
+    /// Run length in actuation periods instead of steps (needs `[actuation]`).
+    #[serde(default)]
+    pub periods: Option<f64>,
     /// "cpu", "gpu" or "auto" (default "auto").
     #[serde(default = "default_backend")]
     pub backend: String,
@@ -186,6 +281,12 @@ pub struct OutputConfig {
     /// is always written when this is not 0.
     #[serde(default)]
     pub fields_every: i64,
+    /// Steps between body records (tips, particle centre, velocity and force); default `every`.
+    #[serde(default)]
+    pub bodies_every: Option<i64>,
+    /// Record every n-th node position of every body with the body records; 0 for none (default 0).
+    #[serde(default)]
+    pub node_stride: i64,
 }
 
 impl Default for OutputConfig {

@@ -74,6 +74,8 @@ pub struct Plan {
     pub output_file: PathBuf,
     pub diagnostics_every: u64,
     pub fields_every: u64,
+    /// Cilia, particles, actuation and contact, when the scene has bodies.
+    pub bodies: Option<super::bodies::BodiesPlan>,
     /// Things the user should know that do not stop the run.
     pub warnings: Vec<String>,
 }
@@ -458,6 +460,34 @@ impl Plan {
 
         let layout = Layout::new(size, periodic, wall_velocity);
 
+        let bodies =
+            super::bodies::plan_bodies(src, size, periodic, collision.viscosity(), f.density)?;
+        if bodies.is_some() {
+            warnings.push(
+                "the cilia and particles are not coupled to the fluid in this version: they move in vacuum, \
+                 driven by their actuation and contact forces only"
+                    .into(),
+            );
+        }
+        let mut steps = r.steps as u64;
+        if let Some(periods) = r.periods {
+            let period = bodies.as_ref().and_then(|b| b.period()).ok_or_else(|| {
+                invalid(
+                    "run.periods",
+                    periods.to_string(),
+                    "run.steps, or an [actuation] with a non-zero frequency",
+                )
+            })?;
+            if periods.is_nan() || periods <= 0.0 {
+                return Err(invalid(
+                    "run.periods",
+                    periods.to_string(),
+                    "a positive number of periods",
+                ));
+            }
+            steps = (periods * period).ceil() as u64;
+        }
+
         // Memory, from the size alone and before anything is allocated.
         let cells = layout.grid.cells();
         let value_bytes = precision.unwrap_or(Precision::F64).bytes() as u64;
@@ -485,13 +515,14 @@ impl Plan {
             body_force: f.body_force,
             body_force_omega: f.body_force_omega,
             initial_velocity: f.initial_velocity,
-            steps: r.steps as u64,
+            steps,
             backend,
             max_speed: r.max_speed,
             check_every: r.check_every as u64,
             output_file,
             diagnostics_every: o.every as u64,
             fields_every: o.fields_every as u64,
+            bodies,
             warnings,
         })
     }

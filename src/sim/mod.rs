@@ -5,6 +5,8 @@
 //! cadence the scene asks for. This module owns no numerics of its own: the fluid is a
 //! [`FluidSolver`], output is the caller's.
 
+pub mod solids;
+
 use crate::fluid::cpu::CpuFluid;
 use crate::fluid::links::build_static_walls;
 use crate::fluid::{Fields, FluidError, FluidSetup, FluidSolver};
@@ -22,6 +24,10 @@ pub enum Stage {
     Diagnostics,
     /// Reading fields back for snapshots.
     Snapshots,
+    /// Velocity-Verlet substeps of the lattice-spring bodies, with the tip actuation.
+    Solids,
+    /// The Morse contact search between particles, cilia and walls (only with particles).
+    Contact,
 }
 
 /// What a run can fail with.
@@ -30,6 +36,9 @@ pub enum SimError {
     /// The fluid backend failed.
     #[error(transparent)]
     Fluid(#[from] FluidError),
+    /// A solid body could not be built or blew up.
+    #[error("solid bodies: {0}")]
+    Solid(#[from] crate::solid::SolidError),
     /// The run became numerically unstable.
     #[error(
         "the run became unstable at step {step}: {cause}. Lower the driving (body force, wall speed), raise the \
@@ -55,6 +64,7 @@ pub struct Simulation {
     plan: Plan,
     fluid: Box<dyn FluidSolver>,
     solid: Vec<bool>,
+    solids: Option<solids::SolidStage>,
     step: u64,
 }
 
@@ -125,14 +135,26 @@ fn equilibrium_populations(
 }
 
 impl Simulation {
-    pub fn new(plan: Plan, fluid: Box<dyn FluidSolver>) -> Self {
+    /// Assembles the stepper: the bodies are built only when the scene has some.
+    pub fn new(plan: Plan, fluid: Box<dyn FluidSolver>) -> Result<Self, SimError> {
         let solid = build_static_walls(&plan.layout, &plan.shapes).solid;
-        Self {
+        let lengths = plan.layout.size.map(|n| n as f64);
+        let solids = match &plan.bodies {
+            Some(b) => Some(solids::SolidStage::new(b, lengths, plan.layout.periodic)?),
+            None => None,
+        };
+        Ok(Self {
             plan,
             fluid,
             solid,
+            solids,
             step: 0,
-        }
+        })
+    }
+
+    /// The solid stage, when the scene has bodies.
+    pub fn solids(&self) -> Option<&solids::SolidStage> {
+        self.solids.as_ref()
     }
 
     pub fn plan(&self) -> &Plan {
@@ -154,6 +176,12 @@ impl Simulation {
     /// The stages this scene runs, in order.
     pub fn stages(&self) -> Vec<Stage> {
         let mut s = Vec::new();
+        if let Some(solids) = &self.solids {
+            s.push(Stage::Solids);
+            if solids.has_contact() {
+                s.push(Stage::Contact);
+            }
+        }
         if self.plan.body_force_omega != 0.0 {
             s.push(Stage::OscillatingForce);
         }
@@ -167,6 +195,9 @@ impl Simulation {
 
     /// Advances one LB step.
     pub fn step(&mut self) -> Result<(), SimError> {
+        if let Some(solids) = &mut self.solids {
+            solids.advance(self.step as f64)?;
+        }
         if self.plan.body_force_omega != 0.0 {
             // The force of step n acts between t = n and n + 1; Guo's scheme evaluates it at mid-step.
             self.fluid

@@ -1,0 +1,202 @@
+//! The solid stage of the stepper: the cilia and particles of a scene, advanced by velocity
+//! Verlet substeps within each fluid step, with tip actuation and (only when the scene has
+//! particles) the Morse contact search.
+//!
+//! The bodies are not coupled to the fluid here: no link is built on their surfaces and no fluid
+//! force reaches them. The stage owns its bodies and force buffers; it records nothing itself.
+
+use crate::scene::bodies::BodiesPlan;
+use crate::solid::{
+    Cilium, ParticleContact, ShellParticle, SolidError, SubstepPlan, TipActuation, VERLET_SAFETY,
+    build_cilia_array, build_shell, substeps_for_stability,
+};
+use glam::DVec3;
+
+/// What one particle looks like at a record.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ParticleState {
+    pub center: DVec3,
+    pub velocity: DVec3,
+    /// Total external force on the particle in the last substep (contact; fluid once coupled).
+    pub force: DVec3,
+}
+
+/// The bodies of a scene and their integration.
+pub struct SolidStage {
+    cilia: Vec<Cilium>,
+    particles: Vec<ShellParticle>,
+    actuation: Option<TipActuation>,
+    /// One contact stage per particle; empty without particles, so no search runs.
+    contacts: Vec<ParticleContact>,
+    substeps: SubstepPlan,
+    cilium_forces: Vec<Vec<DVec3>>,
+    particle_forces: Vec<Vec<DVec3>>,
+    node_stride: usize,
+}
+
+impl SolidStage {
+    /// Builds the bodies of a plan in a box of `lengths` (walls at y = 0 and y = lengths[1]).
+    pub fn new(
+        plan: &BodiesPlan,
+        lengths: [f64; 3],
+        periodic: [bool; 3],
+    ) -> Result<Self, SolidError> {
+        let cilia = match &plan.cilia {
+            Some((spec, pattern)) => build_cilia_array(spec, pattern)?,
+            None => Vec::new(),
+        };
+        let particles = plan
+            .particles
+            .iter()
+            .map(|(spec, c)| build_shell(spec, DVec3::from_array(*c)))
+            .collect::<Result<Vec<_>, _>>()?;
+        let contacts = particles
+            .iter()
+            .map(|_| ParticleContact::new(plan.contact, lengths, periodic))
+            .collect::<Result<Vec<_>, _>>()?;
+        let networks: Vec<_> = cilia
+            .iter()
+            .map(|c| &c.network)
+            .chain(particles.iter().map(|p| &p.network))
+            .collect();
+        let substeps = substeps_for_stability(&networks, VERLET_SAFETY, plan.substeps)?;
+        let cilium_forces = cilia
+            .iter()
+            .map(|c| vec![DVec3::ZERO; c.network.node_count()])
+            .collect();
+        let particle_forces = particles
+            .iter()
+            .map(|p| vec![DVec3::ZERO; p.network.node_count()])
+            .collect();
+        let mut stage = Self {
+            cilia,
+            particles,
+            actuation: plan.actuation,
+            contacts,
+            substeps,
+            cilium_forces,
+            particle_forces,
+            node_stride: plan.node_stride,
+        };
+        stage.external_forces(0.0)?;
+        for (c, f) in stage.cilia.iter_mut().zip(&stage.cilium_forces) {
+            c.network.refresh_forces(Some(f))?;
+        }
+        for (p, f) in stage.particles.iter_mut().zip(&stage.particle_forces) {
+            p.network.refresh_forces(Some(f))?;
+        }
+        Ok(stage)
+    }
+
+    pub fn substeps(&self) -> SubstepPlan {
+        self.substeps
+    }
+
+    pub fn has_contact(&self) -> bool {
+        !self.contacts.is_empty()
+    }
+
+    pub fn cilia(&self) -> &[Cilium] {
+        &self.cilia
+    }
+
+    pub fn particles(&self) -> &[ShellParticle] {
+        &self.particles
+    }
+
+    /// Actuation at time t and contact at the current positions, into the force buffers.
+    fn external_forces(&mut self, t: f64) -> Result<(), SolidError> {
+        for f in self
+            .cilium_forces
+            .iter_mut()
+            .chain(self.particle_forces.iter_mut())
+        {
+            f.iter_mut().for_each(|v| *v = DVec3::ZERO);
+        }
+        if let Some(a) = &self.actuation {
+            for (c, f) in self.cilia.iter().zip(self.cilium_forces.iter_mut()) {
+                a.add_tip_forces(t, &c.tip_nodes, f);
+            }
+        }
+        for ((contact, p), f) in self
+            .contacts
+            .iter_mut()
+            .zip(&self.particles)
+            .zip(self.particle_forces.iter_mut())
+        {
+            contact.add_forces(p, &self.cilia, f, &mut self.cilium_forces)?;
+        }
+        Ok(())
+    }
+
+    /// Advances every body from time t to t + 1 (one fluid step) in the planned substeps. Each
+    /// substep drifts all bodies first and evaluates the coupling forces at the new positions, so
+    /// the scheme stays symplectic for the conservative contact forces.
+    pub fn advance(&mut self, t: f64) -> Result<(), SolidError> {
+        let dt = self.substeps.dt;
+        for s in 0..self.substeps.substeps {
+            for c in &mut self.cilia {
+                c.network.kick_drift(dt);
+            }
+            for p in &mut self.particles {
+                p.network.kick_drift(dt);
+            }
+            self.external_forces(t + (s + 1) as f64 * dt)?;
+            for (c, f) in self.cilia.iter_mut().zip(&self.cilium_forces) {
+                c.network.force_kick(dt, f)?;
+            }
+            for (p, f) in self.particles.iter_mut().zip(&self.particle_forces) {
+                p.network.force_kick(dt, f)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Tip positions of every cilium, flattened (x, y, z per cilium).
+    pub fn tip_positions(&self) -> Vec<f64> {
+        self.cilia
+            .iter()
+            .flat_map(|c| c.tip_position().to_array())
+            .collect()
+    }
+
+    pub fn particle_states(&self) -> Vec<ParticleState> {
+        self.particles
+            .iter()
+            .zip(&self.particle_forces)
+            .map(|(p, f)| ParticleState {
+                center: p.network.center_of_mass(),
+                velocity: p.network.center_of_mass_velocity(),
+                force: f.iter().copied().sum(),
+            })
+            .collect()
+    }
+
+    /// Every `node_stride`-th node position of body `b` (cilia first, then particles), flattened.
+    pub fn sampled_nodes(&self, b: usize) -> Option<Vec<f64>> {
+        if self.node_stride == 0 {
+            return None;
+        }
+        let net = if b < self.cilia.len() {
+            &self.cilia[b].network
+        } else {
+            &self.particles.get(b - self.cilia.len())?.network
+        };
+        Some(
+            net.positions()
+                .iter()
+                .step_by(self.node_stride)
+                .flat_map(|x| x.to_array())
+                .collect(),
+        )
+    }
+
+    /// Kinetic plus spring energy of all bodies.
+    pub fn energy(&self) -> f64 {
+        self.cilia
+            .iter()
+            .map(|c| c.network.energy())
+            .chain(self.particles.iter().map(|p| p.network.energy()))
+            .sum()
+    }
+}
