@@ -41,6 +41,10 @@ enum Command {
         /// No progress bar.
         #[arg(long)]
         quiet: bool,
+        /// Continue from a checkpoint written by an earlier run of the same scene; results go to a
+        /// new file (`<stem>_from_<step>.h5` unless --out is given).
+        #[arg(long)]
+        resume: Option<PathBuf>,
     },
     /// Check a scene file and print the derived run parameters, without running it.
     Check {
@@ -76,7 +80,8 @@ fn main() -> Result<()> {
             out,
             steps,
             quiet,
-        } => run(scene, backend, out, steps, quiet),
+            resume,
+        } => run(scene, backend, out, steps, quiet, resume),
         Command::Check { scene } => check(scene),
         Command::Info => info(),
         Command::Bench {
@@ -172,14 +177,14 @@ fn info() -> Result<()> {
             );
         }
     }
-    println!(
-        "  auto  {}",
-        if ciliasim::fluid::gpu::hardware_gpu_present() {
-            "gpu (a hardware GPU is present)"
-        } else {
-            "cpu in f64 (no hardware GPU; use --backend gpu for the software adapter)"
-        }
-    );
+    let auto = if adapters.iter().any(|a| a.hardware) {
+        "gpu on the hardware adapter (cpu in f64 if the scene asks for f64)"
+    } else if !adapters.is_empty() {
+        "gpu on the software adapter, measured faster than the cpu backend (cpu if the scene asks for f64)"
+    } else {
+        "cpu (no adapter)"
+    };
+    println!("  auto  {auto}");
     Ok(())
 }
 
@@ -256,6 +261,7 @@ fn run(
     out: Option<PathBuf>,
     steps: Option<u64>,
     quiet: bool,
+    resume: Option<PathBuf>,
 ) -> Result<()> {
     let src = load(&scene)?;
     let mut plan = Plan::from_scene(&src)?;
@@ -265,8 +271,8 @@ fn run(
         }
         plan.steps = n;
     }
-    if let Some(o) = out {
-        plan.output_file = o;
+    if let Some(o) = &out {
+        plan.output_file = o.clone();
     }
     let choice = match backend {
         Some(b) => b
@@ -291,7 +297,25 @@ fn run(
             sp.dt_limit
         );
     }
+    if let Some(path) = &resume {
+        let ck = ciliasim::output::read_checkpoint(path)
+            .with_context(|| format!("reading checkpoint {}", path.display()))?;
+        sim.restore(&ck, &src.text)
+            .with_context(|| format!("resuming from {}", path.display()))?;
+        if out.is_none() {
+            let stem = plan
+                .output_file
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            plan.output_file = plan
+                .output_file
+                .with_file_name(format!("{stem}_from_{}.h5", ck.step));
+        }
+        eprintln!("resuming at step {} from {}", ck.step, path.display());
+    }
     let mut rec = output::open(&plan, &src, &sim)?;
+    let first_step = sim.step_count();
 
     let interrupted = Arc::new(AtomicBool::new(false));
     {
@@ -324,7 +348,13 @@ fn run(
         }
         while sim.step_count() < plan.steps {
             if interrupted.load(Ordering::SeqCst) {
-                status = format!("interrupted at step {}", sim.step_count());
+                let ck = plan.checkpoint_file();
+                ciliasim::output::write_checkpoint(&ck, &sim.checkpoint(&src.text)?)?;
+                status = format!(
+                    "interrupted at step {}; checkpoint {}",
+                    sim.step_count(),
+                    ck.display()
+                );
                 break;
             }
             sim.step()?;
@@ -344,10 +374,19 @@ fn run(
             if sim.due(bodies_every) {
                 rec.bodies(&sim)?;
             }
+            if sim.due(plan.checkpoint_every) {
+                ciliasim::output::write_checkpoint(
+                    &plan.checkpoint_file(),
+                    &sim.checkpoint(&src.text)?,
+                )?;
+            }
             if n.is_multiple_of(50) || last {
                 let secs = start.elapsed().as_secs_f64();
                 bar.set_position(n);
-                bar.set_message(format!("{:.1} MLUPS", fluid_cells * n as f64 / secs / 1e6));
+                bar.set_message(format!(
+                    "{:.1} MLUPS",
+                    fluid_cells * (n - first_step) as f64 / secs / 1e6
+                ));
             }
         }
         Ok(())
@@ -362,7 +401,7 @@ fn run(
     let n = sim.step_count();
     eprintln!(
         "{status}: {n} steps in {secs:.1} s ({:.1} MLUPS) on {}; results in {}",
-        fluid_cells * n as f64 / secs.max(1e-9) / 1e6,
+        fluid_cells * (n - first_step) as f64 / secs.max(1e-9) / 1e6,
         sim.backend_description(),
         plan.output_file.display()
     );

@@ -157,7 +157,14 @@ fn an_interrupted_run_leaves_a_readable_file_that_says_where_it_stopped() {
     );
     let file = hdf5::File::open(&out).expect("the file of an interrupted run reopens");
     let st = string_attr(&file, "status");
-    assert!(st.starts_with("interrupted at step"), "{st}");
+    assert!(
+        st.starts_with("interrupted at step") && st.contains("checkpoint"),
+        "{st}"
+    );
+    assert!(
+        out.with_extension("ckpt.h5").exists(),
+        "an interrupted run writes a checkpoint to resume from"
+    );
     let rows = file.dataset("diagnostics/step").expect("steps").shape()[0];
     assert!(
         rows >= 1,
@@ -218,4 +225,101 @@ fn a_run_with_bodies_records_tips_particle_and_sampled_nodes_at_the_body_cadence
         file.dataset("bodies/nodes/body_0").expect("nodes").shape(),
         vec![11, 26 * 3]
     );
+}
+
+/// The solid cell of configs/cilia_solids.toml with a field snapshot and a checkpoint cadence.
+fn resumable_scene() -> String {
+    let base = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/cilia_solids.toml"),
+    )
+    .expect("shipped scene");
+    base.replace(
+        "[output]\n",
+        "[output]\nfields_every = 60\ncheckpoint_every = 30\n",
+    )
+}
+
+fn run_to(scene: &Path, out: &Path, steps: u64, resume: Option<&Path>) {
+    let mut cmd = Command::new(BIN);
+    cmd.args([
+        "run",
+        scene.to_str().expect("utf-8"),
+        "--quiet",
+        "--backend",
+        "cpu",
+    ]);
+    cmd.args([
+        "--steps",
+        &steps.to_string(),
+        "--out",
+        out.to_str().expect("utf-8"),
+    ]);
+    if let Some(r) = resume {
+        cmd.args(["--resume", r.to_str().expect("utf-8")]);
+    }
+    let status = cmd.stderr(Stdio::null()).status().expect("the binary runs");
+    assert!(status.success(), "run to {steps} failed");
+}
+
+#[test]
+fn a_run_resumed_from_its_checkpoint_ends_exactly_where_an_uninterrupted_run_ends() {
+    let dir = tempfile::tempdir().expect("temporary directory");
+    let scene = dir.path().join("resume.toml");
+    std::fs::write(&scene, resumable_scene()).expect("write scene");
+    let whole = dir.path().join("whole.h5");
+    run_to(&scene, &whole, 60, None);
+    let first = dir.path().join("first.h5");
+    run_to(&scene, &first, 30, None);
+    let second = dir.path().join("second.h5");
+    run_to(&scene, &second, 60, Some(&first.with_extension("ckpt.h5")));
+
+    let read = |path: &Path, name: &str| -> Vec<f64> {
+        hdf5::File::open(path)
+            .expect("reopens")
+            .dataset(name)
+            .expect(name)
+            .read_raw()
+            .expect("values")
+    };
+    // The CPU step is deterministic (no reduction feeds back into the state), so the fluid and
+    // the bodies after 30 + 30 steps must equal those after 60 steps bit for bit.
+    let u_whole = read(&whole, "fields/step_00000060/velocity");
+    let u_resumed = read(&second, "fields/step_00000060/velocity");
+    assert_eq!(u_whole, u_resumed, "velocity field after resuming");
+    let tips_whole = read(&whole, "bodies/cilia/tip_position");
+    let tips_resumed = read(&second, "bodies/cilia/tip_position");
+    assert_eq!(
+        tips_whole[tips_whole.len() - 12..],
+        tips_resumed[tips_resumed.len() - 12..],
+        "tips after resuming"
+    );
+    let steps: Vec<f64> = read(&second, "bodies/step");
+    assert_eq!(
+        steps.first(),
+        Some(&30.0),
+        "the resumed run records from the checkpoint's step on"
+    );
+}
+
+#[test]
+fn a_checkpoint_of_another_scene_is_refused() {
+    let dir = tempfile::tempdir().expect("temporary directory");
+    let scene = dir.path().join("resume.toml");
+    std::fs::write(&scene, resumable_scene()).expect("write scene");
+    let first = dir.path().join("first.h5");
+    run_to(&scene, &first, 30, None);
+    let other = dir.path().join("other.toml");
+    std::fs::write(
+        &other,
+        resumable_scene().replace("sperm_number = 4.0", "sperm_number = 5.0"),
+    )
+    .expect("write");
+    let out = Command::new(BIN)
+        .args(["run", other.to_str().expect("utf-8"), "--quiet", "--resume"])
+        .arg(first.with_extension("ckpt.h5"))
+        .output()
+        .expect("runs");
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("different scene"), "{err}");
 }

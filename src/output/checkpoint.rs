@@ -19,25 +19,10 @@ use std::str::FromStr;
 use hdf5::File;
 use hdf5::types::VarLenUnicode;
 
-use super::OutputError;
+use super::{Checkpoint, OutputError};
 
 const FORMAT: &str = "ciliasim-checkpoint";
 const FORMAT_VERSION: u32 = 1;
-
-/// The state of a run at one step.
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct Checkpoint {
-    pub step: u64,
-    pub time: f64,
-    /// Cells along x, y, z.
-    pub size: [usize; 3],
-    /// Population deviations, direction-major: population i of cell c at i * cells + c.
-    pub populations: Vec<f64>,
-    /// Any further state, by name (a name is an HDF5 link name: no `/`).
-    pub arrays: BTreeMap<String, Vec<f64>>,
-    /// The scene text of the run, so a restart can refuse a different scene.
-    pub scene_text: String,
-}
 
 /// Writes `checkpoint` to `path`, replacing an earlier checkpoint there only once the new one is
 /// complete.

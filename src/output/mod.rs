@@ -61,12 +61,27 @@ mod recorder;
 mod recorder_disabled;
 
 #[cfg(feature = "hdf5")]
-pub use checkpoint::{Checkpoint, read_checkpoint, write_checkpoint};
+pub use checkpoint::{read_checkpoint, write_checkpoint};
 pub use error::OutputError;
 #[cfg(feature = "hdf5")]
 pub use recorder::Recorder;
 #[cfg(not(feature = "hdf5"))]
-pub use recorder_disabled::Recorder;
+pub use recorder_disabled::{Recorder, read_checkpoint, write_checkpoint};
+
+/// The state of a run at one step.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Checkpoint {
+    pub step: u64,
+    pub time: f64,
+    /// Cells along x, y, z.
+    pub size: [usize; 3],
+    /// Population deviations, direction-major: population i of cell c at i * cells + c.
+    pub populations: Vec<f64>,
+    /// Any further state, by name (a name is an HDF5 link name: no `/`).
+    pub arrays: std::collections::BTreeMap<String, Vec<f64>>,
+    /// The scene text of the run, so a restart can refuse a different scene.
+    pub scene_text: String,
+}
 
 /// Who made a results file, with what, and from which scene. Written once, as root attributes.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]

@@ -4,7 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
-use super::{Diagnostics, FieldGeometry, FieldScalar, OutputError, RunMetadata};
+use super::{Checkpoint, Diagnostics, FieldGeometry, FieldScalar, OutputError, RunMetadata};
 
 /// Stand-in for the HDF5 results file; it cannot be created in this build.
 pub struct Recorder {
@@ -66,4 +66,18 @@ impl Recorder {
     ) -> Result<(), OutputError> {
         match self.never {}
     }
+}
+
+/// Always fails: this build has no HDF5 support, so it cannot write checkpoints.
+pub fn write_checkpoint(path: &Path, _checkpoint: &Checkpoint) -> Result<(), OutputError> {
+    Err(OutputError::Disabled {
+        path: PathBuf::from(path),
+    })
+}
+
+/// Always fails: this build has no HDF5 support, so it cannot read checkpoints.
+pub fn read_checkpoint(path: &Path) -> Result<Checkpoint, OutputError> {
+    Err(OutputError::Disabled {
+        path: PathBuf::from(path),
+    })
 }

@@ -287,6 +287,10 @@ pub struct OutputConfig {
     /// Record every n-th node position of every body with the body records; 0 for none (default 0).
     #[serde(default)]
     pub node_stride: i64,
+    /// Steps between checkpoints (`<file stem>.ckpt.h5`, overwritten each time); 0 for none
+    /// (default 0). An interrupted run always writes one.
+    #[serde(default)]
+    pub checkpoint_every: i64,
 }
 
 impl Default for OutputConfig {

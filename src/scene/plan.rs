@@ -74,6 +74,8 @@ pub struct Plan {
     pub output_file: PathBuf,
     pub diagnostics_every: u64,
     pub fields_every: u64,
+    /// Steps between checkpoints; 0 for none.
+    pub checkpoint_every: u64,
     /// Cilia, particles, actuation and contact, when the scene has bodies.
     pub bodies: Option<super::bodies::BodiesPlan>,
     /// Things the user should know that do not stop the run.
@@ -419,6 +421,13 @@ impl Plan {
                 "0 (none) or a positive number of steps",
             ));
         }
+        if o.checkpoint_every < 0 {
+            return Err(invalid(
+                "output.checkpoint_every",
+                o.checkpoint_every.to_string(),
+                "0 (none) or a positive number of steps",
+            ));
+        }
         let name = src.name();
         let output_file = o
             .file
@@ -522,9 +531,15 @@ impl Plan {
             output_file,
             diagnostics_every: o.every as u64,
             fields_every: o.fields_every as u64,
+            checkpoint_every: o.checkpoint_every as u64,
             bodies,
             warnings,
         })
+    }
+
+    /// Where this run's checkpoints go: next to the results file, `<stem>.ckpt.h5`.
+    pub fn checkpoint_file(&self) -> PathBuf {
+        self.output_file.with_extension("ckpt.h5")
     }
 
     /// The body force at time t (the steady force, or F cos(omega t)).

@@ -39,6 +39,9 @@ pub enum SimError {
     /// A solid body could not be built or blew up.
     #[error("solid bodies: {0}")]
     Solid(#[from] crate::solid::SolidError),
+    /// A checkpoint does not belong to this scene.
+    #[error("checkpoint cannot resume this run: {0}")]
+    Checkpoint(String),
     /// The run became numerically unstable.
     #[error(
         "the run became unstable at step {step}: {cause}. Lower the driving (body force, wall speed), raise the \
@@ -83,12 +86,13 @@ pub fn open_backend(
     };
     let gpu_wanted = match choice {
         BackendChoice::Gpu => true,
-        // Without a hardware GPU the CPU backend is preferred to a software adapter: lavapipe
-        // was only ~1.6x faster on 2 cores (README, throughput) and cannot run f64.
-        BackendChoice::Auto => {
-            crate::fluid::gpu::hardware_gpu_present() && plan.precision != Some(Precision::F64)
-        }
         BackendChoice::Cpu => false,
+        // A hardware GPU first; otherwise the software adapter, which ran 1.6 to 1.8 times faster
+        // than the CPU backend on 2 cores (f32, 64^3 to 140^3; README, throughput); the CPU
+        // backend only when there is no adapter or the scene asks for f64, which the GPU lacks.
+        BackendChoice::Auto => {
+            plan.precision != Some(Precision::F64) && !crate::fluid::gpu::list_adapters().is_empty()
+        }
     };
     let mut fluid: Box<dyn FluidSolver> = if gpu_wanted {
         if plan.precision == Some(Precision::F64) {
@@ -150,6 +154,50 @@ impl Simulation {
             solids,
             step: 0,
         })
+    }
+
+    /// Everything needed to continue this run later: populations, step and body states.
+    pub fn checkpoint(&mut self, scene_text: &str) -> Result<crate::output::Checkpoint, SimError> {
+        let g = self.plan.layout.grid;
+        let mut arrays = std::collections::BTreeMap::new();
+        if let Some(solids) = &self.solids {
+            arrays.extend(solids.state());
+        }
+        Ok(crate::output::Checkpoint {
+            step: self.step,
+            time: self.step as f64,
+            size: [g.nx, g.ny, g.nz],
+            populations: self.fluid.populations()?,
+            arrays,
+            scene_text: scene_text.into(),
+        })
+    }
+
+    /// Continues from a checkpoint of the same scene.
+    pub fn restore(
+        &mut self,
+        ck: &crate::output::Checkpoint,
+        scene_text: &str,
+    ) -> Result<(), SimError> {
+        if ck.scene_text != scene_text {
+            return Err(SimError::Checkpoint(
+                "it was written by a different scene text; resume with the scene file the run started from".into(),
+            ));
+        }
+        let g = self.plan.layout.grid;
+        if ck.size != [g.nx, g.ny, g.nz] {
+            return Err(SimError::Checkpoint(format!(
+                "its lattice is {:?}, this scene's is {:?}",
+                ck.size,
+                [g.nx, g.ny, g.nz]
+            )));
+        }
+        self.fluid.set_populations(&ck.populations)?;
+        self.step = ck.step;
+        if let Some(solids) = &mut self.solids {
+            solids.restore(ck.step as f64, |name| ck.arrays.get(name).cloned())?;
+        }
+        Ok(())
     }
 
     /// The solid stage, when the scene has bodies.

@@ -191,6 +191,72 @@ impl SolidStage {
         )
     }
 
+    /// Positions and velocities of every body (cilia first, then particles), flattened, for a
+    /// checkpoint: `(name, values)` pairs.
+    pub fn state(&self) -> Vec<(String, Vec<f64>)> {
+        let nets = self
+            .cilia
+            .iter()
+            .map(|c| &c.network)
+            .chain(self.particles.iter().map(|p| &p.network));
+        let mut out = Vec::new();
+        for (b, net) in nets.enumerate() {
+            out.push((
+                format!("body_{b}_positions"),
+                net.positions().iter().flat_map(|x| x.to_array()).collect(),
+            ));
+            out.push((
+                format!("body_{b}_velocities"),
+                net.velocities().iter().flat_map(|x| x.to_array()).collect(),
+            ));
+        }
+        out
+    }
+
+    /// Restores the state saved by [`SolidStage::state`] at time `t`, and re-evaluates the forces
+    /// there so the next substep starts as the interrupted run would have.
+    pub fn restore(
+        &mut self,
+        t: f64,
+        get: impl Fn(&str) -> Option<Vec<f64>>,
+    ) -> Result<(), SolidError> {
+        let cilia = self.cilia.len();
+        let bodies = cilia + self.particles.len();
+        for b in 0..bodies {
+            let net = if b < cilia {
+                &mut self.cilia[b].network
+            } else {
+                &mut self.particles[b - cilia].network
+            };
+            let n = net.node_count();
+            let fetch = |what: &str| -> Result<Vec<DVec3>, SolidError> {
+                let v = get(&format!("body_{b}_{what}")).unwrap_or_default();
+                if v.len() != 3 * n {
+                    return Err(SolidError::BadLength {
+                        what: "checkpointed body state",
+                        got: v.len() / 3,
+                        want: n,
+                    });
+                }
+                Ok(v.chunks_exact(3)
+                    .map(|c| DVec3::new(c[0], c[1], c[2]))
+                    .collect())
+            };
+            let x = fetch("positions")?;
+            let v = fetch("velocities")?;
+            net.set_positions(|i, _| x[i]);
+            net.set_velocities(|i, _| v[i]);
+        }
+        self.external_forces(t)?;
+        for (c, f) in self.cilia.iter_mut().zip(&self.cilium_forces) {
+            c.network.refresh_forces(Some(f))?;
+        }
+        for (p, f) in self.particles.iter_mut().zip(&self.particle_forces) {
+            p.network.refresh_forces(Some(f))?;
+        }
+        Ok(())
+    }
+
     /// Kinetic plus spring energy of all bodies.
     pub fn energy(&self) -> f64 {
         self.cilia
