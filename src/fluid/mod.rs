@@ -161,6 +161,8 @@ pub trait FluidSolver {
     /// The precision the populations are stored and collided in ("f32" or "f64").
     fn precision(&self) -> &'static str;
     fn grid(&self) -> Grid;
+    /// The solid flag of every cell, as the backend was set up.
+    fn solid(&self) -> &[bool];
     /// Replaces the link list. Forces reported afterwards are in the order of this list.
     fn set_links(&mut self, links: &[Link]) -> Result<(), FluidError>;
     /// Sets the body force density (Guo scheme) applied uniformly from the next step on.

@@ -66,7 +66,6 @@ pub struct Diagnostics {
 pub struct Simulation {
     plan: Plan,
     fluid: Box<dyn FluidSolver>,
-    solid: Vec<bool>,
     solids: Option<solids::SolidStage>,
     step: u64,
 }
@@ -141,7 +140,6 @@ fn equilibrium_populations(
 impl Simulation {
     /// Assembles the stepper: the bodies are built only when the scene has some.
     pub fn new(plan: Plan, fluid: Box<dyn FluidSolver>) -> Result<Self, SimError> {
-        let solid = build_static_walls(&plan.layout, &plan.shapes).solid;
         let lengths = plan.layout.size.map(|n| n as f64);
         let solids = match &plan.bodies {
             Some(b) => Some(solids::SolidStage::new(b, lengths, plan.layout.periodic)?),
@@ -150,7 +148,6 @@ impl Simulation {
         Ok(Self {
             plan,
             fluid,
-            solid,
             solids,
             step: 0,
         })
@@ -273,8 +270,9 @@ impl Simulation {
         let mut mass = 0.0;
         let mut momentum = [0.0; 3];
         let mut max_speed: f64 = 0.0;
+        let solid = self.fluid.solid();
         for (c, (rho, u)) in fields.density.iter().zip(&fields.velocity).enumerate() {
-            if self.solid[c] {
+            if solid[c] {
                 continue;
             }
             if !rho.is_finite() || !u.iter().all(|v| v.is_finite()) {

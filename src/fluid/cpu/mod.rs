@@ -103,10 +103,6 @@ impl<T: Real> CpuFluid<T> {
         }
     }
 
-    pub fn solid(&self) -> &[bool] {
-        &self.solid
-    }
-
     /// Total mass of the fluid cells, sum over cells of rho_0 + sum_i g_i, accumulated in f64.
     pub fn mass(&self) -> f64 {
         let n = self.grid.cells();
@@ -133,6 +129,10 @@ impl<T: Real> FluidSolver for CpuFluid<T> {
 
     fn precision(&self) -> &'static str {
         T::NAME
+    }
+
+    fn solid(&self) -> &[bool] {
+        &self.solid
     }
 
     fn grid(&self) -> Grid {

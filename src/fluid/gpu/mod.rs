@@ -336,6 +336,10 @@ impl FluidSolver for GpuFluid {
         "f32"
     }
 
+    fn solid(&self) -> &[bool] {
+        &self.solid
+    }
+
     fn grid(&self) -> Grid {
         self.grid
     }
