@@ -427,7 +427,7 @@ mod output {
             version: env!("CARGO_PKG_VERSION").into(),
             backend: sim.backend_description(),
             precision: sim.precision().into(),
-            device: sim.backend_description(),
+            device: sim.device(),
             scene_name: plan.name.clone(),
             scene_text: src.text.clone(),
             started: chrono_like_now(),

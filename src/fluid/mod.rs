@@ -158,6 +158,9 @@ pub enum FluidError {
 pub trait FluidSolver {
     /// A short description: backend, precision and device.
     fn describe(&self) -> String;
+    /// The hardware it runs on: the CPU model and thread count, or the GPU adapter's name,
+    /// backend, type and driver.
+    fn device(&self) -> String;
     /// The precision the populations are stored and collided in ("f32" or "f64").
     fn precision(&self) -> &'static str;
     fn grid(&self) -> Grid;

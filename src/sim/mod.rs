@@ -214,6 +214,10 @@ impl Simulation {
         self.fluid.precision()
     }
 
+    pub fn device(&self) -> String {
+        self.fluid.device()
+    }
+
     pub fn backend_description(&self) -> String {
         self.fluid.describe()
     }

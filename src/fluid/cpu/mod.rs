@@ -135,6 +135,10 @@ impl<T: Real> FluidSolver for CpuFluid<T> {
         &self.solid
     }
 
+    fn device(&self) -> String {
+        format!("{} ({} threads)", cpu_model(), rayon::current_num_threads())
+    }
+
     fn grid(&self) -> Grid {
         self.grid
     }
@@ -208,6 +212,19 @@ impl<T: Real> FluidSolver for CpuFluid<T> {
         }
         Ok(())
     }
+}
+
+/// The processor's model name (Linux /proc/cpuinfo), or the architecture where that is unknown.
+fn cpu_model() -> String {
+    std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|t| {
+            t.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split(':').nth(1))
+                .map(|m| m.trim().to_string())
+        })
+        .unwrap_or_else(|| std::env::consts::ARCH.to_string())
 }
 
 /// The rest populations w_i rho_0, for turning deviations back into populations.

@@ -336,6 +336,10 @@ impl FluidSolver for GpuFluid {
         "f32"
     }
 
+    fn device(&self) -> String {
+        self.gpu.adapter().to_string()
+    }
+
     fn solid(&self) -> &[bool] {
         &self.solid
     }
