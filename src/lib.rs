@@ -12,4 +12,5 @@ pub mod output;
 pub mod scene;
 pub mod sim;
 pub mod solid;
+pub mod sweep;
 pub mod units;

@@ -53,6 +53,21 @@ enum Command {
     },
     /// List the fluid backends and GPU adapters available on this machine.
     Info,
+    /// Expand a parameter sweep into independent runs (scene files, manifest.tsv, a Slurm array
+    /// job script) and run them here, `--jobs` at a time, unless `--write-only`.
+    Sweep {
+        /// Sweep file (TOML): a base scene and the values of each swept key.
+        file: PathBuf,
+        /// Runs at a time on this machine.
+        #[arg(long, default_value_t = 1)]
+        jobs: usize,
+        /// Only write the run files and the job script (for `sbatch job.sbatch`).
+        #[arg(long)]
+        write_only: bool,
+        /// Fluid backend for every run: cpu, gpu or auto.
+        #[arg(long)]
+        backend: Option<String>,
+    },
     /// Measure fluid throughput (MLUPS and achieved bandwidth) per backend, grid and operator.
     Bench {
         /// Backends: any of cpu-f32, cpu-f64, gpu (default: all that are available).
@@ -83,6 +98,12 @@ fn main() -> Result<()> {
             resume,
         } => run(scene, backend, out, steps, quiet, resume),
         Command::Check { scene } => check(scene),
+        Command::Sweep {
+            file,
+            jobs,
+            write_only,
+            backend,
+        } => sweep(file, jobs, write_only, backend),
         Command::Info => info(),
         Command::Bench {
             backend,
@@ -185,6 +206,92 @@ fn info() -> Result<()> {
         "cpu (no adapter)"
     };
     println!("  auto  {auto}");
+    Ok(())
+}
+
+fn sweep(file: PathBuf, jobs: usize, write_only: bool, backend: Option<String>) -> Result<()> {
+    if jobs == 0 {
+        bail!("--jobs must be at least 1");
+    }
+    if let Some(b) = &backend {
+        b.parse::<BackendChoice>()
+            .map_err(anyhow::Error::msg)
+            .context("--backend")?;
+    }
+    let sweep = ciliasim::sweep::Sweep::read(&file)?;
+    let exe = std::env::current_exe().context("locating the ciliasim binary")?;
+    sweep.write(&exe.display().to_string())?;
+    eprintln!(
+        "{} runs written to {} (manifest.tsv, job.sbatch for a Slurm array)",
+        sweep.runs.len(),
+        sweep.out_dir.display()
+    );
+    if write_only {
+        return Ok(());
+    }
+    let mut pending = sweep.runs.iter();
+    let mut running: Vec<(usize, std::process::Child)> = Vec::new();
+    let mut failed = Vec::new();
+    let mut done = 0;
+    loop {
+        while running.len() < jobs {
+            let Some(r) = pending.next() else { break };
+            let name = r
+                .scene_file
+                .file_name()
+                .expect("run files have names")
+                .to_owned();
+            let log = std::fs::File::create(r.scene_file.with_extension("log"))
+                .with_context(|| format!("creating the log of run {}", r.index))?;
+            let mut cmd = std::process::Command::new(&exe);
+            cmd.current_dir(&sweep.out_dir)
+                .arg("run")
+                .arg(&name)
+                .arg("--quiet");
+            if let Some(b) = &backend {
+                cmd.args(["--backend", b]);
+            }
+            let child = cmd
+                .stdout(log.try_clone().context("sharing the run log")?)
+                .stderr(log)
+                .spawn()
+                .with_context(|| format!("starting run {}", r.index))?;
+            running.push((r.index, child));
+        }
+        if running.is_empty() {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(100));
+        let mut still = Vec::new();
+        for (index, mut child) in running {
+            match child.try_wait().context("waiting for a run")? {
+                Some(status) => {
+                    done += 1;
+                    let ok = status.success();
+                    eprintln!(
+                        "run_{index:03} {} ({done}/{})",
+                        if ok { "finished" } else { "FAILED" },
+                        sweep.runs.len()
+                    );
+                    if !ok {
+                        failed.push(index);
+                    }
+                }
+                None => still.push((index, child)),
+            }
+        }
+        running = still;
+    }
+    if !failed.is_empty() {
+        let list: Vec<String> = failed.iter().map(|i| format!("run_{i:03}")).collect();
+        bail!(
+            "{} of {} runs failed: {} (see their .log files in {})",
+            failed.len(),
+            sweep.runs.len(),
+            list.join(", "),
+            sweep.out_dir.display()
+        );
+    }
     Ok(())
 }
 
