@@ -6,6 +6,7 @@
 
 pub mod bounce_back_links;
 pub mod collide;
+mod collide_lanes;
 pub mod stream_collide;
 pub mod update_fields;
 

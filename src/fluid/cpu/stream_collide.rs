@@ -3,8 +3,18 @@
 //! Cell x gathers g_i(x - c_i) from the post-collision lattice of the last step (solid neighbours
 //! hold the reflected populations that `bounce_back_links` put there), collides, and stores the
 //! result in the other lattice. Solid cells are left untouched. Parallel over (y, z) rows.
+//!
+//! For speed a row is processed in chunks of `LANES` cells along x: the sources of one direction
+//! for consecutive cells are consecutive in the structure-of-arrays lattice, so each chunk is
+//! gathered with 19 contiguous copies (only the two cells at the row ends need the periodic wrap),
+//! then every lane runs the scalar operator of `collide.rs` in one branch-free loop that the
+//! compiler vectorises across lanes. Each lane performs exactly the scalar operations of
+//! `collide::collide`, so the result is bit for bit that of the per-cell reference. Solid cells
+//! are computed with the rest of their chunk and simply not stored. This file must not reorder or
+//! rewrite the arithmetic of the operator: `collide.rs` stays the one definition of it.
 
-use super::collide::{Relaxation, collide};
+use super::collide::Relaxation;
+use super::collide_lanes::{Chunk, ChunkCollision, LANES, Ladd, TwoRate};
 use super::{Real, SharedMut};
 use crate::fluid::Grid;
 use crate::lattice::{C, Q};
@@ -19,7 +29,6 @@ pub fn stream_collide<T: Real>(
     rho0: T,
     force: [T; 3],
 ) {
-    let (nx, ny, nz) = (grid.nx, grid.ny, grid.nz);
     let n = grid.cells();
     assert_eq!(
         src.len(),
@@ -31,49 +40,250 @@ pub fn stream_collide<T: Real>(
         Q * n,
         "destination lattice should hold 19 populations per cell"
     );
+    assert_eq!(solid.len(), n, "solid mask should hold one flag per cell");
+    // The operator is chosen once here, not per cell, so the lane loops hold no branch.
+    match *relax {
+        Relaxation::TwoRate {
+            omega_plus,
+            omega_minus,
+        } => {
+            let op = TwoRate {
+                omega_plus: T::of(omega_plus),
+                omega_minus: T::of(omega_minus),
+                rho0,
+                force,
+            };
+            stream_collide_with(grid, solid, src, dst, &op);
+        }
+        Relaxation::Ladd {
+            lambda_shear,
+            lambda_bulk,
+        } => {
+            let op = Ladd {
+                lambda_shear: T::of(lambda_shear),
+                lambda_bulk: T::of(lambda_bulk),
+                rho0,
+                force,
+            };
+            stream_collide_with(grid, solid, src, dst, &op);
+        }
+    }
+}
+
+/// The widest vector instruction set this CPU has, for the row loop.
+#[derive(Clone, Copy)]
+enum Isa {
+    /// Whatever the build targets (SSE2 on a default x86-64 build).
+    Baseline,
+    #[cfg(target_arch = "x86_64")]
+    Avx2,
+    #[cfg(target_arch = "x86_64")]
+    Avx512,
+}
+
+impl Isa {
+    fn detect() -> Self {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                return Isa::Avx512;
+            }
+            if std::arch::is_x86_feature_detected!("avx2") {
+                return Isa::Avx2;
+            }
+        }
+        Isa::Baseline
+    }
+}
+
+fn stream_collide_with<T: Real, K: ChunkCollision<T>>(
+    grid: &Grid,
+    solid: &[bool],
+    src: &[T],
+    dst: &mut [T],
+    op: &K,
+) {
     let out = SharedMut::new(dst.as_mut_ptr());
-    (0..ny * nz).into_par_iter().for_each(|row| {
-        let y = row % ny;
-        let z = row / ny;
-        // Row start of the source of each direction, wrapped periodically in y and z.
-        let mut src_row = [0usize; Q];
+    let isa = Isa::detect();
+    (0..grid.ny * grid.nz)
+        .into_par_iter()
+        .for_each(|row| match isa {
+            Isa::Baseline => stream_collide_row(grid, solid, src, out, op, row),
+            // SAFETY (both): `detect` found the instruction set on this CPU; the row contract is
+            // that of `stream_collide_row`, which this task meets (one task per row).
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2 => unsafe { stream_collide_row_avx2(grid, solid, src, out, op, row) },
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx512 => unsafe { stream_collide_row_avx512(grid, solid, src, out, op, row) },
+        });
+}
+
+/// `stream_collide_row` compiled for AVX2: the lane loops run 8 f32 or 4 f64 lanes at a time.
+/// Vector width changes no result: every lane still does its own scalar operations (Rust never
+/// fuses a multiply and an add into an FMA on its own).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn stream_collide_row_avx2<T: Real, K: ChunkCollision<T>>(
+    grid: &Grid,
+    solid: &[bool],
+    src: &[T],
+    out: SharedMut<T>,
+    op: &K,
+    row: usize,
+) {
+    stream_collide_row(grid, solid, src, out, op, row);
+}
+
+/// `stream_collide_row` compiled for AVX-512: a chunk is one 16-lane f32 vector per direction.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn stream_collide_row_avx512<T: Real, K: ChunkCollision<T>>(
+    grid: &Grid,
+    solid: &[bool],
+    src: &[T],
+    out: SharedMut<T>,
+    op: &K,
+    row: usize,
+) {
+    stream_collide_row(grid, solid, src, out, op, row);
+}
+
+/// Streams and collides the cells of row `row` (y = row % ny, z = row / ny) into the lattice behind
+/// `out`, which must have the length of `src` and whose row `row` no other thread touches.
+#[inline(always)]
+fn stream_collide_row<T: Real, K: ChunkCollision<T>>(
+    grid: &Grid,
+    solid: &[bool],
+    src: &[T],
+    out: SharedMut<T>,
+    op: &K,
+    row: usize,
+) {
+    let (nx, ny, nz) = (grid.nx, grid.ny, grid.nz);
+    let n = grid.cells();
+    let y = row % ny;
+    let z = row / ny;
+    // Start of the source row of each direction, wrapped periodically in y and z.
+    let mut src_row = [0usize; Q];
+    for i in 0..Q {
+        let sy = (y as i64 - C[i][1] as i64).rem_euclid(ny as i64) as usize;
+        let sz = (z as i64 - C[i][2] as i64).rem_euclid(nz as i64) as usize;
+        src_row[i] = i * n + nx * (sy + ny * sz);
+    }
+    let base = nx * row;
+    let dst_ptr = out.get() as *const T;
+    let mut g: Chunk<T> = [[T::zero(); LANES]; Q];
+    let mut x0 = 0;
+    while x0 < nx {
+        let len = LANES.min(nx - x0);
+        let cell0 = base + x0;
+        let mask = &solid[cell0..cell0 + len];
+        if !mask.iter().all(|s| *s) {
+            prefetch(src, dst_ptr, &src_row, n, x0, cell0);
+            gather(&mut g, src, &src_row, nx, x0, len);
+            op.apply(&mut g);
+            // SAFETY: the chunk's cells lie in this row, which only this task writes.
+            unsafe { store(&g, out, n, cell0, mask) };
+        }
+        x0 += LANES;
+    }
+}
+
+/// Fills the chunk of cells x0 .. x0 + len with their streamed-in populations g_i(x - c_i), and
+/// the lanes past `len` with zeros (they are computed but never stored).
+#[inline(always)]
+fn gather<T: Real>(
+    g: &mut Chunk<T>,
+    src: &[T],
+    src_row: &[usize; Q],
+    nx: usize,
+    x0: usize,
+    len: usize,
+) {
+    for i in 0..Q {
+        let cx = C[i][0];
+        let row = src_row[i];
+        // Only the first cell of a row (pulling from x = -1) and the last (from x = nx) wrap.
+        let lo = usize::from(cx == 1 && x0 == 0);
+        let hi = if cx == -1 && x0 + len == nx {
+            len - 1
+        } else {
+            len
+        };
+        let start = (row + x0 + lo).wrapping_add_signed(-(cx as isize));
+        if lo == 0 && hi == LANES {
+            g[i].copy_from_slice(&src[start..start + LANES]);
+        } else if len == LANES && lo == 1 {
+            g[i][1..].copy_from_slice(&src[start..start + LANES - 1]);
+            g[i][0] = src[row + nx - 1];
+        } else if len == LANES && hi == LANES - 1 {
+            g[i][..LANES - 1].copy_from_slice(&src[start..start + LANES - 1]);
+            g[i][LANES - 1] = src[row];
+        } else {
+            g[i][lo..hi].copy_from_slice(&src[start..start + (hi - lo)]);
+            if lo == 1 {
+                g[i][0] = src[row + nx - 1];
+            }
+            if hi < len {
+                g[i][len - 1] = src[row];
+            }
+            g[i][len..].fill(T::zero());
+        }
+    }
+}
+
+/// How far ahead of the chunk being gathered the next sources are prefetched, in cells.
+const PREFETCH_AHEAD: usize = 2 * LANES;
+
+/// Asks for the source and destination lines of the chunk `PREFETCH_AHEAD` cells on, so that
+/// their loads overlap the collision of this chunk: the 38 streams of the structure-of-arrays
+/// lattice are more than the hardware prefetcher follows. Past the end of a row the addresses run
+/// on into the next row in y, which is the row this task usually takes next.
+#[inline(always)]
+fn prefetch<T>(src: &[T], dst: *const T, src_row: &[usize; Q], n: usize, x0: usize, cell0: usize) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
+        let last = LANES - 1;
         for i in 0..Q {
-            let sy = (y as i64 - C[i][1] as i64).rem_euclid(ny as i64) as usize;
-            let sz = (z as i64 - C[i][2] as i64).rem_euclid(nz as i64) as usize;
-            src_row[i] = nx * (sy + ny * sz);
-        }
-        let base = nx * row;
-        let mut g = [T::zero(); Q];
-        for x in 0..nx {
-            let cell = base + x;
-            if solid[cell] {
-                continue;
-            }
-            for i in 0..Q {
-                let sx = match C[i][0] {
-                    1 => {
-                        if x == 0 {
-                            nx - 1
-                        } else {
-                            x - 1
-                        }
-                    }
-                    -1 => {
-                        if x + 1 == nx {
-                            0
-                        } else {
-                            x + 1
-                        }
-                    }
-                    _ => x,
-                };
-                g[i] = src[i * n + src_row[i] + sx];
-            }
-            collide(&mut g, relax, rho0, force);
-            for (i, v) in g.iter().enumerate() {
-                // SAFETY: each cell index is written by exactly one row task.
-                unsafe { *out.get().add(i * n + cell) = *v };
+            // Wrapping arithmetic: a prefetch past the end of the lattice is harmless, a pointer
+            // formed by `add` past it would not be.
+            let s = src.as_ptr().wrapping_add(src_row[i] + x0 + PREFETCH_AHEAD);
+            let d = dst.wrapping_add(i * n + cell0 + PREFETCH_AHEAD);
+            // SAFETY: prefetch never faults and reads nothing into the program.
+            unsafe {
+                _mm_prefetch::<_MM_HINT_T0>(s as *const i8);
+                _mm_prefetch::<_MM_HINT_T0>(s.wrapping_add(last) as *const i8);
+                _mm_prefetch::<_MM_HINT_T0>(d as *const i8);
+                _mm_prefetch::<_MM_HINT_T0>(d.wrapping_add(last) as *const i8);
             }
         }
-    });
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (src, dst, src_row, n, x0, cell0);
+}
+
+/// Writes the chunk's fluid cells (`mask` false) to the lattice behind `out`.
+///
+/// # Safety
+/// `out` must point to a lattice of `Q * n` values, `cell0 + mask.len() <= n`, and no other thread
+/// may touch those cells meanwhile.
+#[inline(always)]
+unsafe fn store<T: Real>(g: &Chunk<T>, out: SharedMut<T>, n: usize, cell0: usize, mask: &[bool]) {
+    let p = out.get();
+    if mask.len() == LANES && !mask.iter().any(|s| *s) {
+        for i in 0..Q {
+            // SAFETY: per the contract, i * n + cell0 + LANES <= Q * n and the range is ours.
+            unsafe { std::ptr::copy_nonoverlapping(g[i].as_ptr(), p.add(i * n + cell0), LANES) };
+        }
+    } else {
+        for (l, s) in mask.iter().enumerate() {
+            if !s {
+                for i in 0..Q {
+                    // SAFETY: as above, for the single cell cell0 + l.
+                    unsafe { *p.add(i * n + cell0 + l) = g[i][l] };
+                }
+            }
+        }
+    }
 }

@@ -1,0 +1,270 @@
+//! The operators of `collide.rs` applied to a chunk of `LANES` cells at once, for the chunked
+//! `stream_collide`. Pure functions, no storage.
+//!
+//! Every function here is a line-by-line transcription of its scalar twin in `collide.rs`, with
+//! each scalar statement turned into a loop over lanes and the loops over directions written out
+//! (`each!`), so that C_i and w_i are constants and the compiler vectorises across lanes. The
+//! operations and their order per lane are exactly the scalar ones, products with a zero component
+//! of c_i included, so a lane's result is bit for bit that of `collide::collide`. A change of the
+//! physics goes into `collide.rs` (the twin of the WGSL shader) first and is then mirrored here;
+//! the test tests/fluid_cpu_fast_path.rs compares the two.
+
+use super::Real;
+use crate::lattice::{C, OPPOSITE, Q, W};
+
+/// Cells per chunk: a multiple of every SIMD width in f32 and f64 (2 to 16 lanes), small enough
+/// that a chunk's 19 x `LANES` values stay in L1.
+pub(crate) const LANES: usize = 16;
+
+/// One value per lane.
+pub(crate) type Lanes<T> = [T; LANES];
+
+/// One chunk of population deviations, direction-major like the lattice.
+pub(crate) type Chunk<T> = [Lanes<T>; Q];
+
+/// Runs `$body` once per listed direction with `$i` bound to it, so that every index into the
+/// lattice constants is a literal the compiler folds.
+macro_rules! each {
+    ($i:ident in [$($n:literal),*] $body:block) => {
+        $( { let $i: usize = $n; $body } )*
+    };
+    ($i:ident $body:block) => {
+        each!($i in [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18] $body)
+    };
+}
+
+/// The array of `f(l)` over the lanes.
+#[inline(always)]
+fn lanes<T: Real>(f: impl Fn(usize) -> T) -> Lanes<T> {
+    let mut r = [T::zero(); LANES];
+    for l in 0..LANES {
+        r[l] = f(l);
+    }
+    r
+}
+
+/// Twin of `collide::moments`.
+#[inline(always)]
+fn moments<T: Real>(g: &Chunk<T>) -> (Lanes<T>, [Lanes<T>; 3]) {
+    let mut drho = [T::zero(); LANES];
+    let mut j = [[T::zero(); LANES]; 3];
+    each!(i {
+        for l in 0..LANES {
+            drho[l] = drho[l] + g[i][l];
+        }
+        for a in 0..3 {
+            if C[i][a] != 0 {
+                let c = T::of(C[i][a] as f64);
+                for l in 0..LANES {
+                    j[a][l] = j[a][l] + c * g[i][l];
+                }
+            }
+        }
+    });
+    (drho, j)
+}
+
+/// Twin of `collide::dot_c` for one lane of a lane-wise vector.
+#[inline(always)]
+fn dot_c<T: Real>(i: usize, v: &[Lanes<T>; 3], l: usize) -> T {
+    let c = C[i];
+    T::of(c[0] as f64) * v[0][l] + T::of(c[1] as f64) * v[1][l] + T::of(c[2] as f64) * v[2][l]
+}
+
+/// Twin of `collide::dot_c` for a vector shared by all lanes.
+#[inline(always)]
+fn dot_c_uniform<T: Real>(i: usize, v: [T; 3]) -> T {
+    let c = C[i];
+    T::of(c[0] as f64) * v[0] + T::of(c[1] as f64) * v[1] + T::of(c[2] as f64) * v[2]
+}
+
+/// Twin of `collide::equilibrium` for one lane.
+#[inline(always)]
+fn equilibrium<T: Real>(i: usize, drho: T, rho: T, u: &[Lanes<T>; 3], l: usize) -> T {
+    let cu = dot_c(i, u, l);
+    let uu = u[0][l] * u[0][l] + u[1][l] * u[1][l] + u[2][l] * u[2][l];
+    T::of(W[i]) * (drho + rho * (T::of(3.0) * cu + T::of(4.5) * cu * cu - T::of(1.5) * uu))
+}
+
+/// The Guo half-force velocity u = (j + F/2) / rho of every lane.
+#[inline(always)]
+fn velocity<T: Real>(j: &[Lanes<T>; 3], rho: &Lanes<T>, force: [T; 3]) -> [Lanes<T>; 3] {
+    let half = T::of(0.5);
+    [0, 1, 2].map(|a| lanes(|l| (j[a][l] + half * force[a]) / rho[l]))
+}
+
+/// Twin of `collide::collide_two_rate` (BGK / TRT with the Guo force).
+#[inline(always)]
+fn collide_two_rate<T: Real>(g: &mut Chunk<T>, wp: T, wm: T, rho0: T, force: [T; 3]) {
+    let half = T::of(0.5);
+    let (drho, j) = moments(g);
+    let rho = lanes(|l| rho0 + drho[l]);
+    let u = velocity(&j, &rho, force);
+    let uf = lanes(|l| u[0][l] * force[0] + u[1][l] * force[1] + u[2][l] * force[2]);
+    let fp = T::one() - half * wp;
+    let fm = T::one() - half * wm;
+
+    for l in 0..LANES {
+        let e0 = equilibrium(0, drho[l], rho[l], &u, l);
+        g[0][l] = g[0][l] - wp * (g[0][l] - e0) + fp * T::of(W[0]) * (T::of(-3.0) * uf[l]);
+    }
+
+    each!(i in [1, 3, 5, 7, 9, 11, 13, 15, 17] {
+        let o = OPPOSITE[i];
+        let w = T::of(W[i]);
+        let cf = dot_c_uniform(i, force);
+        for l in 0..LANES {
+            let ei = equilibrium(i, drho[l], rho[l], &u, l);
+            let eo = equilibrium(o, drho[l], rho[l], &u, l);
+            let gp = half * (g[i][l] + g[o][l]);
+            let gm = half * (g[i][l] - g[o][l]);
+            let ep = half * (ei + eo);
+            let em = half * (ei - eo);
+            let cu = dot_c(i, &u, l);
+            let s_even = w * (T::of(-3.0) * uf[l] + T::of(9.0) * cu * cf);
+            let s_odd = w * T::of(3.0) * cf;
+            let even = -wp * (gp - ep) + fp * s_even;
+            let odd = -wm * (gm - em) + fm * s_odd;
+            g[i][l] = g[i][l] + even + odd;
+            g[o][l] = g[o][l] + even - odd;
+        }
+    });
+}
+
+/// Twin of `collide::collide_ladd` (Ladd's operator with a Guo-type force).
+#[inline(always)]
+fn collide_ladd<T: Real>(g: &mut Chunk<T>, ls: T, lb: T, rho0: T, force: [T; 3]) {
+    let half = T::of(0.5);
+    let third = T::of(1.0 / 3.0);
+    let (drho, j) = moments(g);
+    // Second moment of the deviations: Pi - rho_0 c_s^2 I. Order xx, yy, zz, xy, xz, yz.
+    let mut p = [[T::zero(); LANES]; 6];
+    each!(i in [1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18] {
+        let c = C[i];
+        let pairs = [
+            (0, c[0] * c[0]),
+            (1, c[1] * c[1]),
+            (2, c[2] * c[2]),
+            (3, c[0] * c[1]),
+            (4, c[0] * c[2]),
+            (5, c[1] * c[2]),
+        ];
+        for (k, ck) in pairs {
+            if ck != 0 {
+                // The diagonal terms add v itself (c_a^2 = 1), the off-diagonal ones c_a c_b v.
+                let s = T::of(ck as f64);
+                for l in 0..LANES {
+                    p[k][l] = if k < 3 { p[k][l] + g[i][l] } else { p[k][l] + s * g[i][l] };
+                }
+            }
+        }
+    });
+    let rho = lanes(|l| rho0 + drho[l]);
+    let u = velocity(&j, &rho, force);
+    let uu = [
+        lanes(|l| u[0][l] * u[0][l]),
+        lanes(|l| u[1][l] * u[1][l]),
+        lanes(|l| u[2][l] * u[2][l]),
+        lanes(|l| u[0][l] * u[1][l]),
+        lanes(|l| u[0][l] * u[2][l]),
+        lanes(|l| u[1][l] * u[2][l]),
+    ];
+    let two = T::of(2.0);
+    let uf = [
+        lanes(|l| two * u[0][l] * force[0]),
+        lanes(|l| two * u[1][l] * force[1]),
+        lanes(|l| two * u[2][l] * force[2]),
+        lanes(|l| u[0][l] * force[1] + u[1][l] * force[0]),
+        lanes(|l| u[0][l] * force[2] + u[2][l] * force[0]),
+        lanes(|l| u[1][l] * force[2] + u[2][l] * force[1]),
+    ];
+    // Non-equilibrium stress, split into trace and traceless parts.
+    let neq: [Lanes<T>; 6] = std::array::from_fn(|k| {
+        lanes(|l| {
+            let iso = if k < 3 { drho[l] * third } else { T::zero() };
+            p[k][l] - iso - rho[l] * uu[k][l]
+        })
+    });
+    let tr = lanes(|l| neq[0][l] + neq[1][l] + neq[2][l]);
+    let tr_f = lanes(|l| uf[0][l] + uf[1][l] + uf[2][l]);
+    let shear = T::one() + ls;
+    let bulk = T::one() + lb;
+    let shear_f = T::one() + half * ls;
+    let bulk_f = T::one() + half * lb;
+    // Post-collision second moment minus rho c_s^2 I.
+    let post: [Lanes<T>; 6] = std::array::from_fn(|k| {
+        lanes(|l| {
+            let (iso_n, iso_f) = if k < 3 {
+                (tr[l] * third, tr_f[l] * third)
+            } else {
+                (T::zero(), T::zero())
+            };
+            rho[l] * uu[k][l]
+                + shear * (neq[k][l] - iso_n)
+                + bulk * iso_n
+                + shear_f * (uf[k][l] - iso_f)
+                + bulk_f * iso_f
+        })
+    });
+    let post_tr = lanes(|l| post[0][l] + post[1][l] + post[2][l]);
+    let js = [0, 1, 2].map(|a| lanes(|l| j[a][l] + force[a]));
+    each!(i {
+        let c = C[i];
+        let cf = |a: usize| T::of(c[a] as f64);
+        let w = T::of(W[i]);
+        for l in 0..LANES {
+            let pcc = post[0][l] * cf(0) * cf(0)
+                + post[1][l] * cf(1) * cf(1)
+                + post[2][l] * cf(2) * cf(2)
+                + two
+                    * (post[3][l] * cf(0) * cf(1)
+                        + post[4][l] * cf(0) * cf(2)
+                        + post[5][l] * cf(1) * cf(2));
+            let cj = dot_c(i, &js, l);
+            g[i][l] = w * (drho[l] + T::of(3.0) * cj + T::of(4.5) * pcc - T::of(1.5) * post_tr[l]);
+        }
+    });
+}
+
+/// A collision operator with its parameters fixed, applied to whole chunks. A trait with an
+/// always-inlined method rather than a closure, so that the operator is compiled into each
+/// instruction-set variant of the row loop (`stream_collide`) instead of being called from it.
+pub(crate) trait ChunkCollision<T>: Sync {
+    fn apply(&self, g: &mut Chunk<T>);
+}
+
+/// BGK / TRT: the rates omega_+ and omega_-, the rest density and the body force.
+pub(crate) struct TwoRate<T> {
+    pub(crate) omega_plus: T,
+    pub(crate) omega_minus: T,
+    pub(crate) rho0: T,
+    pub(crate) force: [T; 3],
+}
+
+impl<T: Real> ChunkCollision<T> for TwoRate<T> {
+    #[inline(always)]
+    fn apply(&self, g: &mut Chunk<T>) {
+        collide_two_rate(g, self.omega_plus, self.omega_minus, self.rho0, self.force);
+    }
+}
+
+/// Ladd's operator: the shear and bulk eigenvalues, the rest density and the body force.
+pub(crate) struct Ladd<T> {
+    pub(crate) lambda_shear: T,
+    pub(crate) lambda_bulk: T,
+    pub(crate) rho0: T,
+    pub(crate) force: [T; 3],
+}
+
+impl<T: Real> ChunkCollision<T> for Ladd<T> {
+    #[inline(always)]
+    fn apply(&self, g: &mut Chunk<T>) {
+        collide_ladd(
+            g,
+            self.lambda_shear,
+            self.lambda_bulk,
+            self.rho0,
+            self.force,
+        );
+    }
+}

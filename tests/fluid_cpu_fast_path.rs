@@ -1,0 +1,167 @@
+//! The chunked CPU `stream_collide` against the straightforward per-cell formulation it replaces:
+//! for each fluid cell, gather g_i(x - c_i) with periodic wrap in x, y and z, apply the scalar
+//! `collide::collide` (the twin of the WGSL shader), store; solid cells untouched.
+//!
+//! Grids are chosen for the chunk boundaries (16 cells along x): rows shorter than a chunk
+//! (13, 1), longer with a partial tail (17, 37), exactly two chunks (32) and a row whose chunks
+//! are all solid; every operator, with a body force, in f64 and f32.
+//!
+//! Tolerance: the chunked kernel performs the scalar operations of `collide.rs` in the same order
+//! per cell, so today the two agree to the bit. The bound, 8 ulps of the cell's largest output
+//! deviation, leaves room for a reordering of the 19-term sums for speed (each reordered sum can
+//! move its result by a few ulps of its largest term) while a wrong direction, weight or wrap is
+//! off by a sizeable fraction of a deviation.
+
+use ciliasim::fluid::cpu::collide::collide;
+use ciliasim::fluid::cpu::{Real, stream_collide::stream_collide};
+use ciliasim::fluid::{Grid, Relaxation};
+use ciliasim::lattice::{C, Q, W};
+
+const RHO0: f64 = 1.0;
+const FORCE: [f64; 3] = [2e-5, -1e-5, 3e-6];
+
+/// A small deterministic generator (64-bit LCG), uniform in [0, 1).
+struct Rng(u64);
+
+impl Rng {
+    fn uniform(&mut self) -> f64 {
+        self.0 = self
+            .0
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((self.0 >> 11) as f64) / ((1u64 << 53) as f64)
+    }
+}
+
+/// Random deviations of a few percent of w_i rho0 in every cell, solid or not.
+fn random_lattice<T: Real>(n: usize, rng: &mut Rng) -> Vec<T> {
+    (0..Q * n)
+        .map(|k| T::of(W[k / n] * RHO0 * 0.05 * (rng.uniform() - 0.5)))
+        .collect()
+}
+
+fn operators() -> [Relaxation; 3] {
+    [
+        // BGK, tau = 0.8.
+        Relaxation::TwoRate {
+            omega_plus: 1.25,
+            omega_minus: 1.25,
+        },
+        // TRT with distinct even and odd rates.
+        Relaxation::TwoRate {
+            omega_plus: 1.6,
+            omega_minus: 0.7,
+        },
+        Relaxation::Ladd {
+            lambda_shear: -1.3,
+            lambda_bulk: -0.7,
+        },
+    ]
+}
+
+/// The per-cell formulation, written for obviousness.
+fn reference<T: Real>(grid: &Grid, solid: &[bool], src: &[T], dst: &mut [T], relax: &Relaxation) {
+    let (nx, ny, nz) = (grid.nx as i64, grid.ny as i64, grid.nz as i64);
+    let n = grid.cells();
+    for z in 0..nz {
+        for y in 0..ny {
+            for x in 0..nx {
+                let cell = (x + nx * (y + ny * z)) as usize;
+                if solid[cell] {
+                    continue;
+                }
+                let mut g = [T::zero(); Q];
+                for i in 0..Q {
+                    let c = C[i].map(i64::from);
+                    let sx = (x - c[0]).rem_euclid(nx);
+                    let sy = (y - c[1]).rem_euclid(ny);
+                    let sz = (z - c[2]).rem_euclid(nz);
+                    g[i] = src[i * n + (sx + nx * (sy + ny * sz)) as usize];
+                }
+                collide(&mut g, relax, T::of(RHO0), FORCE.map(T::of));
+                for i in 0..Q {
+                    dst[i * n + cell] = g[i];
+                }
+            }
+        }
+    }
+}
+
+fn check<T: Real>(size: [usize; 3], solid_fraction: f64, seed: u64) {
+    let grid = Grid::new(size[0], size[1], size[2]);
+    let n = grid.cells();
+    let mut rng = Rng(seed);
+    let mut solid: Vec<bool> = (0..n).map(|_| rng.uniform() < solid_fraction).collect();
+    if size[0] >= 32 {
+        // A whole chunk of solid cells, the branch that skips a chunk.
+        solid[16..32].fill(true);
+    }
+    let src = random_lattice::<T>(n, &mut rng);
+    // The destination starts with other random values, so that a write to a solid cell shows.
+    let before = random_lattice::<T>(n, &mut rng);
+    let eps = T::epsilon().as_f64();
+    for relax in operators() {
+        let mut want = before.clone();
+        reference(&grid, &solid, &src, &mut want, &relax);
+        let mut got = before.clone();
+        stream_collide(
+            &grid,
+            &solid,
+            &src,
+            &mut got,
+            &relax,
+            T::of(RHO0),
+            FORCE.map(T::of),
+        );
+        let mut worst = 0.0f64;
+        for cell in 0..n {
+            let scale = (0..Q)
+                .map(|i| want[i * n + cell].as_f64().abs())
+                .fold(0.0, f64::max);
+            let tol = 8.0 * eps * scale;
+            for i in 0..Q {
+                let k = i * n + cell;
+                let (w, g) = (want[k].as_f64(), got[k].as_f64());
+                let diff = (w - g).abs();
+                worst = worst.max(diff / scale);
+                assert!(
+                    diff <= tol,
+                    "{} {size:?} {relax:?}: cell {cell} (solid {}) direction {i}: chunked {g:e}, \
+                     per-cell {w:e}, difference {diff:e} > {tol:e}",
+                    T::NAME,
+                    solid[cell]
+                );
+            }
+        }
+        eprintln!(
+            "{} {size:?} {relax:?}: largest difference {:.2} ulps of the cell scale",
+            T::NAME,
+            worst / eps
+        );
+    }
+}
+
+fn check_all<T: Real>() {
+    let sizes = [
+        [13, 7, 5],
+        [1, 4, 3],
+        [17, 1, 1],
+        [32, 3, 2],
+        [37, 2, 3],
+        [2, 1, 5],
+    ];
+    for (k, size) in sizes.into_iter().enumerate() {
+        check::<T>(size, 0.0, 100 + k as u64);
+        check::<T>(size, 0.2, 200 + k as u64);
+    }
+}
+
+#[test]
+fn chunked_stream_collide_equals_the_per_cell_formulation_in_f64() {
+    check_all::<f64>();
+}
+
+#[test]
+fn chunked_stream_collide_equals_the_per_cell_formulation_in_f32() {
+    check_all::<f32>();
+}
