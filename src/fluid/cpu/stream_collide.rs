@@ -243,17 +243,22 @@ const PREFETCH_AHEAD: usize = 2 * LANES;
 fn prefetch<T>(src: &[T], dst: *const T, src_row: &[usize; Q], n: usize, x0: usize, cell0: usize) {
     #[cfg(target_arch = "x86_64")]
     {
-        use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
+        use std::arch::x86_64::{_MM_HINT_T0, _MM_HINT_T1, _mm_prefetch};
         let last = LANES - 1;
         for i in 0..Q {
             // Wrapping arithmetic: a prefetch past the end of the lattice is harmless, a pointer
             // formed by `add` past it would not be.
             let s = src.as_ptr().wrapping_add(src_row[i] + x0 + PREFETCH_AHEAD);
             let d = dst.wrapping_add(i * n + cell0 + PREFETCH_AHEAD);
+            // Sources go to L2 only: on grids of 2^k cells per lattice plane the streams lie a
+            // multiple of 4 KiB apart, so the nine directions without a y offset and the 19
+            // destinations compete for one L1 set of 12 ways; T1 measured a little faster than
+            // T0 (64^3, best of 5: f32 BGK 96 -> 102 MLUPS, f64 level). Destinations go to L1,
+            // where the stores need them (without their prefetch f64 drops by a quarter).
             // SAFETY: prefetch never faults and reads nothing into the program.
             unsafe {
-                _mm_prefetch::<_MM_HINT_T0>(s as *const i8);
-                _mm_prefetch::<_MM_HINT_T0>(s.wrapping_add(last) as *const i8);
+                _mm_prefetch::<_MM_HINT_T1>(s as *const i8);
+                _mm_prefetch::<_MM_HINT_T1>(s.wrapping_add(last) as *const i8);
                 _mm_prefetch::<_MM_HINT_T0>(d as *const i8);
                 _mm_prefetch::<_MM_HINT_T0>(d.wrapping_add(last) as *const i8);
             }
