@@ -90,7 +90,11 @@ fn equilibrium<T: Real>(i: usize, drho: T, rho: T, u: &[Lanes<T>; 3], l: usize) 
 #[inline(always)]
 fn velocity<T: Real>(j: &[Lanes<T>; 3], rho: &Lanes<T>, force: [T; 3]) -> [Lanes<T>; 3] {
     let half = T::of(0.5);
-    [0, 1, 2].map(|a| lanes(|l| (j[a][l] + half * force[a]) / rho[l]))
+    [
+        lanes(|l| (j[0][l] + half * force[0]) / rho[l]),
+        lanes(|l| (j[1][l] + half * force[1]) / rho[l]),
+        lanes(|l| (j[2][l] + half * force[2]) / rho[l]),
+    ]
 }
 
 /// Twin of `collide::collide_two_rate` (BGK / TRT with the Guo force).
@@ -141,23 +145,23 @@ fn collide_ladd<T: Real>(g: &mut Chunk<T>, ls: T, lb: T, rho0: T, force: [T; 3])
     let mut p = [[T::zero(); LANES]; 6];
     each!(i in [1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18] {
         let c = C[i];
-        let pairs = [
-            (0, c[0] * c[0]),
-            (1, c[1] * c[1]),
-            (2, c[2] * c[2]),
-            (3, c[0] * c[1]),
-            (4, c[0] * c[2]),
-            (5, c[1] * c[2]),
+        let cc = [
+            c[0] * c[0],
+            c[1] * c[1],
+            c[2] * c[2],
+            c[0] * c[1],
+            c[0] * c[2],
+            c[1] * c[2],
         ];
-        for (k, ck) in pairs {
-            if ck != 0 {
+        each!(k in [0, 1, 2, 3, 4, 5] {
+            if cc[k] != 0 {
                 // The diagonal terms add v itself (c_a^2 = 1), the off-diagonal ones c_a c_b v.
-                let s = T::of(ck as f64);
+                let s = T::of(cc[k] as f64);
                 for l in 0..LANES {
                     p[k][l] = if k < 3 { p[k][l] + g[i][l] } else { p[k][l] + s * g[i][l] };
                 }
             }
-        }
+        });
     });
     let rho = lanes(|l| rho0 + drho[l]);
     let u = velocity(&j, &rho, force);
@@ -179,11 +183,12 @@ fn collide_ladd<T: Real>(g: &mut Chunk<T>, ls: T, lb: T, rho0: T, force: [T; 3])
         lanes(|l| u[1][l] * force[2] + u[2][l] * force[1]),
     ];
     // Non-equilibrium stress, split into trace and traceless parts.
-    let neq: [Lanes<T>; 6] = std::array::from_fn(|k| {
-        lanes(|l| {
+    let mut neq = [[T::zero(); LANES]; 6];
+    each!(k in [0, 1, 2, 3, 4, 5] {
+        for l in 0..LANES {
             let iso = if k < 3 { drho[l] * third } else { T::zero() };
-            p[k][l] - iso - rho[l] * uu[k][l]
-        })
+            neq[k][l] = p[k][l] - iso - rho[l] * uu[k][l];
+        }
     });
     let tr = lanes(|l| neq[0][l] + neq[1][l] + neq[2][l]);
     let tr_f = lanes(|l| uf[0][l] + uf[1][l] + uf[2][l]);
@@ -192,22 +197,27 @@ fn collide_ladd<T: Real>(g: &mut Chunk<T>, ls: T, lb: T, rho0: T, force: [T; 3])
     let shear_f = T::one() + half * ls;
     let bulk_f = T::one() + half * lb;
     // Post-collision second moment minus rho c_s^2 I.
-    let post: [Lanes<T>; 6] = std::array::from_fn(|k| {
-        lanes(|l| {
+    let mut post = [[T::zero(); LANES]; 6];
+    each!(k in [0, 1, 2, 3, 4, 5] {
+        for l in 0..LANES {
             let (iso_n, iso_f) = if k < 3 {
                 (tr[l] * third, tr_f[l] * third)
             } else {
                 (T::zero(), T::zero())
             };
-            rho[l] * uu[k][l]
+            post[k][l] = rho[l] * uu[k][l]
                 + shear * (neq[k][l] - iso_n)
                 + bulk * iso_n
                 + shear_f * (uf[k][l] - iso_f)
-                + bulk_f * iso_f
-        })
+                + bulk_f * iso_f;
+        }
     });
     let post_tr = lanes(|l| post[0][l] + post[1][l] + post[2][l]);
-    let js = [0, 1, 2].map(|a| lanes(|l| j[a][l] + force[a]));
+    let js = [
+        lanes(|l| j[0][l] + force[0]),
+        lanes(|l| j[1][l] + force[1]),
+        lanes(|l| j[2][l] + force[2]),
+    ];
     each!(i {
         let c = C[i];
         let cf = |a: usize| T::of(c[a] as f64);
