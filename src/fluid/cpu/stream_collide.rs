@@ -245,6 +245,7 @@ fn prefetch<T>(src: &[T], dst: *const T, src_row: &[usize; Q], n: usize, x0: usi
     {
         use std::arch::x86_64::{_MM_HINT_T0, _MM_HINT_T1, _mm_prefetch};
         let last = LANES - 1;
+        let line = (64 / std::mem::size_of::<T>()).max(1);
         for i in 0..Q {
             // Wrapping arithmetic: a prefetch past the end of the lattice is harmless, a pointer
             // formed by `add` past it would not be.
@@ -257,9 +258,15 @@ fn prefetch<T>(src: &[T], dst: *const T, src_row: &[usize; Q], n: usize, x0: usi
             // where the stores need them (without their prefetch f64 drops by a quarter).
             // SAFETY: prefetch never faults and reads nothing into the program.
             unsafe {
-                _mm_prefetch::<_MM_HINT_T1>(s as *const i8);
+                // Every 64-byte line the chunk touches: a chunk of f64 not aligned to a line (the
+                // sources with c_x != 0 are one value off) spans three lines, not two.
+                let mut l = 0;
+                while l < LANES {
+                    _mm_prefetch::<_MM_HINT_T1>(s.wrapping_add(l) as *const i8);
+                    _mm_prefetch::<_MM_HINT_T0>(d.wrapping_add(l) as *const i8);
+                    l += line;
+                }
                 _mm_prefetch::<_MM_HINT_T1>(s.wrapping_add(last) as *const i8);
-                _mm_prefetch::<_MM_HINT_T0>(d as *const i8);
                 _mm_prefetch::<_MM_HINT_T0>(d.wrapping_add(last) as *const i8);
             }
         }
