@@ -2,7 +2,9 @@
 //!
 //! Each kernel of the GPU backend has its twin here, in a file of the same name: `stream_collide`,
 //! `bounce_back_links` and `update_fields`. This backend defines what the GPU must reproduce; it is
-//! written for clarity first and speed second, and never depends on the GPU code.
+//! written for clarity first and speed second, and never depends on the GPU code. The one place
+//! where speed shaped the code is the chunked `stream_collide` with its lane-wise operators
+//! (`collide_lanes`), held to the scalar operators of `collide` to the bit by a test.
 
 pub mod bounce_back_links;
 pub mod collide;

@@ -7,11 +7,13 @@
 //! For speed a row is processed in chunks of `LANES` cells along x: the sources of one direction
 //! for consecutive cells are consecutive in the structure-of-arrays lattice, so each chunk is
 //! gathered with 19 contiguous copies (only the two cells at the row ends need the periodic wrap),
-//! then every lane runs the scalar operator of `collide.rs` in one branch-free loop that the
-//! compiler vectorises across lanes. Each lane performs exactly the scalar operations of
-//! `collide::collide`, so the result is bit for bit that of the per-cell reference. Solid cells
-//! are computed with the rest of their chunk and simply not stored. This file must not reorder or
-//! rewrite the arithmetic of the operator: `collide.rs` stays the one definition of it.
+//! collided by `collide_lanes.rs` in loops over lanes that the compiler vectorises, and stored
+//! with the solid mask (solid cells are computed with their chunk and not stored). The next
+//! chunks' lines are prefetched, and the row loop is compiled for AVX2 and AVX-512 besides the
+//! build's baseline and picked at run time. Each lane performs exactly the scalar operations of
+//! `collide::collide`, so the result is bit for bit that of the per-cell formulation, which
+//! tests/fluid_cpu_fast_path.rs checks. This file must not touch the arithmetic of the operator:
+//! `collide.rs` stays its one definition.
 
 use super::collide::Relaxation;
 use super::collide_lanes::{Chunk, ChunkCollision, LANES, Ladd, TwoRate};
