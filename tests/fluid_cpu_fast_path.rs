@@ -2,9 +2,9 @@
 //! for each fluid cell, gather g_i(x - c_i) with periodic wrap in x, y and z, apply the scalar
 //! `collide::collide` (the twin of the WGSL shader), store; solid cells untouched.
 //!
-//! Grids are chosen for the chunk boundaries (16 cells along x): rows shorter than a chunk
-//! (13, 1), longer with a partial tail (17, 37), exactly two chunks (32) and a row whose chunks
-//! are all solid; every operator, with a body force, in f64 and f32.
+//! Grids are chosen for the chunk boundaries (16 cells along x in f32, 8 in f64): rows shorter
+//! than a chunk (1, 2, and 13 in f32), rows with a partial tail (13 in f64, 17, 37), whole chunks
+//! only (32), and chunks that are entirely solid; every operator, with a body force, f64 and f32.
 //!
 //! Tolerance: the chunked kernel performs the scalar operations of `collide.rs` in the same order
 //! per cell, so today the two agree to the bit. The bound, 8 ulps of the cell's largest output
@@ -93,7 +93,7 @@ fn check<T: Real>(size: [usize; 3], solid_fraction: f64, seed: u64) {
     let mut rng = Rng(seed);
     let mut solid: Vec<bool> = (0..n).map(|_| rng.uniform() < solid_fraction).collect();
     if size[0] >= 32 {
-        // A whole chunk of solid cells, the branch that skips a chunk.
+        // Whole chunks of solid cells (one in f32, two in f64), the branch that skips a chunk.
         solid[16..32].fill(true);
     }
     let src = random_lattice::<T>(n, &mut rng);

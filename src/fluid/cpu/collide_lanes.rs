@@ -1,4 +1,4 @@
-//! The operators of `collide.rs` applied to a chunk of `LANES` cells at once, for the chunked
+//! The operators of `collide.rs` applied to a chunk of `L` cells at once, for the chunked
 //! `stream_collide`. Pure functions, no storage.
 //!
 //! Every function here is a line-by-line transcription of its scalar twin in `collide.rs`, with
@@ -12,15 +12,12 @@
 use super::Real;
 use crate::lattice::{C, OPPOSITE, Q, W};
 
-/// Cells per chunk: a multiple of every SIMD width in f32 and f64 (2 to 16 lanes), small enough
-/// that a chunk's 19 x `LANES` values stay in L1.
-pub(crate) const LANES: usize = 16;
-
 /// One value per lane.
-pub(crate) type Lanes<T> = [T; LANES];
+pub(crate) type Lanes<T, const L: usize> = [T; L];
 
-/// One chunk of population deviations, direction-major like the lattice.
-pub(crate) type Chunk<T> = [Lanes<T>; Q];
+/// One chunk of population deviations, direction-major like the lattice; `stream_collide` picks
+/// the width `L`.
+pub(crate) type Chunk<T, const L: usize> = [Lanes<T, L>; Q];
 
 /// Runs `$body` once per listed direction with `$i` bound to it, so that every index into the
 /// lattice constants is a literal the compiler folds.
@@ -35,9 +32,9 @@ macro_rules! each {
 
 /// The array of `f(l)` over the lanes.
 #[inline(always)]
-fn lanes<T: Real>(f: impl Fn(usize) -> T) -> Lanes<T> {
-    let mut r = [T::zero(); LANES];
-    for l in 0..LANES {
+fn lanes<T: Real, const L: usize>(f: impl Fn(usize) -> T) -> Lanes<T, L> {
+    let mut r = [T::zero(); L];
+    for l in 0..L {
         r[l] = f(l);
     }
     r
@@ -45,17 +42,17 @@ fn lanes<T: Real>(f: impl Fn(usize) -> T) -> Lanes<T> {
 
 /// Twin of `collide::moments`.
 #[inline(always)]
-fn moments<T: Real>(g: &Chunk<T>) -> (Lanes<T>, [Lanes<T>; 3]) {
-    let mut drho = [T::zero(); LANES];
-    let mut j = [[T::zero(); LANES]; 3];
+fn moments<T: Real, const L: usize>(g: &Chunk<T, L>) -> (Lanes<T, L>, [Lanes<T, L>; 3]) {
+    let mut drho = [T::zero(); L];
+    let mut j = [[T::zero(); L]; 3];
     each!(i {
-        for l in 0..LANES {
+        for l in 0..L {
             drho[l] = drho[l] + g[i][l];
         }
         for a in 0..3 {
             if C[i][a] != 0 {
                 let c = T::of(C[i][a] as f64);
-                for l in 0..LANES {
+                for l in 0..L {
                     j[a][l] = j[a][l] + c * g[i][l];
                 }
             }
@@ -66,7 +63,7 @@ fn moments<T: Real>(g: &Chunk<T>) -> (Lanes<T>, [Lanes<T>; 3]) {
 
 /// Twin of `collide::dot_c` for one lane of a lane-wise vector.
 #[inline(always)]
-fn dot_c<T: Real>(i: usize, v: &[Lanes<T>; 3], l: usize) -> T {
+fn dot_c<T: Real, const L: usize>(i: usize, v: &[Lanes<T, L>; 3], l: usize) -> T {
     let c = C[i];
     T::of(c[0] as f64) * v[0][l] + T::of(c[1] as f64) * v[1][l] + T::of(c[2] as f64) * v[2][l]
 }
@@ -80,7 +77,13 @@ fn dot_c_uniform<T: Real>(i: usize, v: [T; 3]) -> T {
 
 /// Twin of `collide::equilibrium` for one lane.
 #[inline(always)]
-fn equilibrium<T: Real>(i: usize, drho: T, rho: T, u: &[Lanes<T>; 3], l: usize) -> T {
+fn equilibrium<T: Real, const L: usize>(
+    i: usize,
+    drho: T,
+    rho: T,
+    u: &[Lanes<T, L>; 3],
+    l: usize,
+) -> T {
     let cu = dot_c(i, u, l);
     let uu = u[0][l] * u[0][l] + u[1][l] * u[1][l] + u[2][l] * u[2][l];
     T::of(W[i]) * (drho + rho * (T::of(3.0) * cu + T::of(4.5) * cu * cu - T::of(1.5) * uu))
@@ -88,27 +91,37 @@ fn equilibrium<T: Real>(i: usize, drho: T, rho: T, u: &[Lanes<T>; 3], l: usize) 
 
 /// The Guo half-force velocity u = (j + F/2) / rho of every lane.
 #[inline(always)]
-fn velocity<T: Real>(j: &[Lanes<T>; 3], rho: &Lanes<T>, force: [T; 3]) -> [Lanes<T>; 3] {
+fn velocity<T: Real, const L: usize>(
+    j: &[Lanes<T, L>; 3],
+    rho: &Lanes<T, L>,
+    force: [T; 3],
+) -> [Lanes<T, L>; 3] {
     let half = T::of(0.5);
     [
-        lanes(|l| (j[0][l] + half * force[0]) / rho[l]),
-        lanes(|l| (j[1][l] + half * force[1]) / rho[l]),
-        lanes(|l| (j[2][l] + half * force[2]) / rho[l]),
+        lanes::<T, L>(|l| (j[0][l] + half * force[0]) / rho[l]),
+        lanes::<T, L>(|l| (j[1][l] + half * force[1]) / rho[l]),
+        lanes::<T, L>(|l| (j[2][l] + half * force[2]) / rho[l]),
     ]
 }
 
 /// Twin of `collide::collide_two_rate` (BGK / TRT with the Guo force).
 #[inline(always)]
-fn collide_two_rate<T: Real>(g: &mut Chunk<T>, wp: T, wm: T, rho0: T, force: [T; 3]) {
+fn collide_two_rate<T: Real, const L: usize>(
+    g: &mut Chunk<T, L>,
+    wp: T,
+    wm: T,
+    rho0: T,
+    force: [T; 3],
+) {
     let half = T::of(0.5);
     let (drho, j) = moments(g);
-    let rho = lanes(|l| rho0 + drho[l]);
+    let rho = lanes::<T, L>(|l| rho0 + drho[l]);
     let u = velocity(&j, &rho, force);
-    let uf = lanes(|l| u[0][l] * force[0] + u[1][l] * force[1] + u[2][l] * force[2]);
+    let uf = lanes::<T, L>(|l| u[0][l] * force[0] + u[1][l] * force[1] + u[2][l] * force[2]);
     let fp = T::one() - half * wp;
     let fm = T::one() - half * wm;
 
-    for l in 0..LANES {
+    for l in 0..L {
         let e0 = equilibrium(0, drho[l], rho[l], &u, l);
         g[0][l] = g[0][l] - wp * (g[0][l] - e0) + fp * T::of(W[0]) * (T::of(-3.0) * uf[l]);
     }
@@ -117,7 +130,7 @@ fn collide_two_rate<T: Real>(g: &mut Chunk<T>, wp: T, wm: T, rho0: T, force: [T;
         let o = OPPOSITE[i];
         let w = T::of(W[i]);
         let cf = dot_c_uniform(i, force);
-        for l in 0..LANES {
+        for l in 0..L {
             let ei = equilibrium(i, drho[l], rho[l], &u, l);
             let eo = equilibrium(o, drho[l], rho[l], &u, l);
             let gp = half * (g[i][l] + g[o][l]);
@@ -137,12 +150,18 @@ fn collide_two_rate<T: Real>(g: &mut Chunk<T>, wp: T, wm: T, rho0: T, force: [T;
 
 /// Twin of `collide::collide_ladd` (Ladd's operator with a Guo-type force).
 #[inline(always)]
-fn collide_ladd<T: Real>(g: &mut Chunk<T>, ls: T, lb: T, rho0: T, force: [T; 3]) {
+fn collide_ladd<T: Real, const L: usize>(
+    g: &mut Chunk<T, L>,
+    ls: T,
+    lb: T,
+    rho0: T,
+    force: [T; 3],
+) {
     let half = T::of(0.5);
     let third = T::of(1.0 / 3.0);
     let (drho, j) = moments(g);
     // Second moment of the deviations: Pi - rho_0 c_s^2 I. Order xx, yy, zz, xy, xz, yz.
-    let mut p = [[T::zero(); LANES]; 6];
+    let mut p = [[T::zero(); L]; 6];
     each!(i in [1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18] {
         let c = C[i];
         let cc = [
@@ -157,49 +176,49 @@ fn collide_ladd<T: Real>(g: &mut Chunk<T>, ls: T, lb: T, rho0: T, force: [T; 3])
             if cc[k] != 0 {
                 // The diagonal terms add v itself (c_a^2 = 1), the off-diagonal ones c_a c_b v.
                 let s = T::of(cc[k] as f64);
-                for l in 0..LANES {
+                for l in 0..L {
                     p[k][l] = if k < 3 { p[k][l] + g[i][l] } else { p[k][l] + s * g[i][l] };
                 }
             }
         });
     });
-    let rho = lanes(|l| rho0 + drho[l]);
+    let rho = lanes::<T, L>(|l| rho0 + drho[l]);
     let u = velocity(&j, &rho, force);
     let uu = [
-        lanes(|l| u[0][l] * u[0][l]),
-        lanes(|l| u[1][l] * u[1][l]),
-        lanes(|l| u[2][l] * u[2][l]),
-        lanes(|l| u[0][l] * u[1][l]),
-        lanes(|l| u[0][l] * u[2][l]),
-        lanes(|l| u[1][l] * u[2][l]),
+        lanes::<T, L>(|l| u[0][l] * u[0][l]),
+        lanes::<T, L>(|l| u[1][l] * u[1][l]),
+        lanes::<T, L>(|l| u[2][l] * u[2][l]),
+        lanes::<T, L>(|l| u[0][l] * u[1][l]),
+        lanes::<T, L>(|l| u[0][l] * u[2][l]),
+        lanes::<T, L>(|l| u[1][l] * u[2][l]),
     ];
     let two = T::of(2.0);
     let uf = [
-        lanes(|l| two * u[0][l] * force[0]),
-        lanes(|l| two * u[1][l] * force[1]),
-        lanes(|l| two * u[2][l] * force[2]),
-        lanes(|l| u[0][l] * force[1] + u[1][l] * force[0]),
-        lanes(|l| u[0][l] * force[2] + u[2][l] * force[0]),
-        lanes(|l| u[1][l] * force[2] + u[2][l] * force[1]),
+        lanes::<T, L>(|l| two * u[0][l] * force[0]),
+        lanes::<T, L>(|l| two * u[1][l] * force[1]),
+        lanes::<T, L>(|l| two * u[2][l] * force[2]),
+        lanes::<T, L>(|l| u[0][l] * force[1] + u[1][l] * force[0]),
+        lanes::<T, L>(|l| u[0][l] * force[2] + u[2][l] * force[0]),
+        lanes::<T, L>(|l| u[1][l] * force[2] + u[2][l] * force[1]),
     ];
     // Non-equilibrium stress, split into trace and traceless parts.
-    let mut neq = [[T::zero(); LANES]; 6];
+    let mut neq = [[T::zero(); L]; 6];
     each!(k in [0, 1, 2, 3, 4, 5] {
-        for l in 0..LANES {
+        for l in 0..L {
             let iso = if k < 3 { drho[l] * third } else { T::zero() };
             neq[k][l] = p[k][l] - iso - rho[l] * uu[k][l];
         }
     });
-    let tr = lanes(|l| neq[0][l] + neq[1][l] + neq[2][l]);
-    let tr_f = lanes(|l| uf[0][l] + uf[1][l] + uf[2][l]);
+    let tr = lanes::<T, L>(|l| neq[0][l] + neq[1][l] + neq[2][l]);
+    let tr_f = lanes::<T, L>(|l| uf[0][l] + uf[1][l] + uf[2][l]);
     let shear = T::one() + ls;
     let bulk = T::one() + lb;
     let shear_f = T::one() + half * ls;
     let bulk_f = T::one() + half * lb;
     // Post-collision second moment minus rho c_s^2 I.
-    let mut post = [[T::zero(); LANES]; 6];
+    let mut post = [[T::zero(); L]; 6];
     each!(k in [0, 1, 2, 3, 4, 5] {
-        for l in 0..LANES {
+        for l in 0..L {
             let (iso_n, iso_f) = if k < 3 {
                 (tr[l] * third, tr_f[l] * third)
             } else {
@@ -212,17 +231,17 @@ fn collide_ladd<T: Real>(g: &mut Chunk<T>, ls: T, lb: T, rho0: T, force: [T; 3])
                 + bulk_f * iso_f;
         }
     });
-    let post_tr = lanes(|l| post[0][l] + post[1][l] + post[2][l]);
+    let post_tr = lanes::<T, L>(|l| post[0][l] + post[1][l] + post[2][l]);
     let js = [
-        lanes(|l| j[0][l] + force[0]),
-        lanes(|l| j[1][l] + force[1]),
-        lanes(|l| j[2][l] + force[2]),
+        lanes::<T, L>(|l| j[0][l] + force[0]),
+        lanes::<T, L>(|l| j[1][l] + force[1]),
+        lanes::<T, L>(|l| j[2][l] + force[2]),
     ];
     each!(i {
         let c = C[i];
         let cf = |a: usize| T::of(c[a] as f64);
         let w = T::of(W[i]);
-        for l in 0..LANES {
+        for l in 0..L {
             let pcc = post[0][l] * cf(0) * cf(0)
                 + post[1][l] * cf(1) * cf(1)
                 + post[2][l] * cf(2) * cf(2)
@@ -240,7 +259,7 @@ fn collide_ladd<T: Real>(g: &mut Chunk<T>, ls: T, lb: T, rho0: T, force: [T; 3])
 /// always-inlined method rather than a closure, so that the operator is compiled into each
 /// instruction-set variant of the row loop (`stream_collide`) instead of being called from it.
 pub(crate) trait ChunkCollision<T>: Sync {
-    fn apply(&self, g: &mut Chunk<T>);
+    fn apply<const L: usize>(&self, g: &mut Chunk<T, L>);
 }
 
 /// BGK / TRT: the rates omega_+ and omega_-, the rest density and the body force.
@@ -253,7 +272,7 @@ pub(crate) struct TwoRate<T> {
 
 impl<T: Real> ChunkCollision<T> for TwoRate<T> {
     #[inline(always)]
-    fn apply(&self, g: &mut Chunk<T>) {
+    fn apply<const L: usize>(&self, g: &mut Chunk<T, L>) {
         collide_two_rate(g, self.omega_plus, self.omega_minus, self.rho0, self.force);
     }
 }
@@ -268,7 +287,7 @@ pub(crate) struct Ladd<T> {
 
 impl<T: Real> ChunkCollision<T> for Ladd<T> {
     #[inline(always)]
-    fn apply(&self, g: &mut Chunk<T>) {
+    fn apply<const L: usize>(&self, g: &mut Chunk<T, L>) {
         collide_ladd(
             g,
             self.lambda_shear,

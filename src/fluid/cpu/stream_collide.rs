@@ -4,7 +4,7 @@
 //! hold the reflected populations that `bounce_back_links` put there), collides, and stores the
 //! result in the other lattice. Solid cells are left untouched. Parallel over (y, z) rows.
 //!
-//! For speed a row is processed in chunks of `LANES` cells along x: the sources of one direction
+//! For speed a row is processed in chunks of `L` cells along x: the sources of one direction
 //! for consecutive cells are consecutive in the structure-of-arrays lattice, so each chunk is
 //! gathered with 19 contiguous copies (only the two cells at the row ends need the periodic wrap),
 //! collided by `collide_lanes.rs` in loops over lanes that the compiler vectorises, and stored
@@ -16,7 +16,7 @@
 //! `collide.rs` stays its one definition.
 
 use super::collide::Relaxation;
-use super::collide_lanes::{Chunk, ChunkCollision, LANES, Ladd, TwoRate};
+use super::collide_lanes::{Chunk, ChunkCollision, Ladd, TwoRate};
 use super::{Real, SharedMut};
 use crate::fluid::Grid;
 use crate::lattice::{C, Q};
@@ -98,7 +98,24 @@ impl Isa {
     }
 }
 
+/// Picks the chunk width: `L` cells with 64 bytes per direction, one cache line and one AVX-512
+/// register, so 16 f32 or 8 f64. 16 f64 lanes measured a third slower in Ladd (its live values
+/// no longer fit the registers), 8 f32 lanes half as fast as 16.
 fn stream_collide_with<T: Real, K: ChunkCollision<T>>(
+    grid: &Grid,
+    solid: &[bool],
+    src: &[T],
+    dst: &mut [T],
+    op: &K,
+) {
+    if std::mem::size_of::<T>() == 4 {
+        stream_collide_chunked::<T, K, 16>(grid, solid, src, dst, op);
+    } else {
+        stream_collide_chunked::<T, K, 8>(grid, solid, src, dst, op);
+    }
+}
+
+fn stream_collide_chunked<T: Real, K: ChunkCollision<T>, const L: usize>(
     grid: &Grid,
     solid: &[bool],
     src: &[T],
@@ -110,13 +127,17 @@ fn stream_collide_with<T: Real, K: ChunkCollision<T>>(
     (0..grid.ny * grid.nz)
         .into_par_iter()
         .for_each(|row| match isa {
-            Isa::Baseline => stream_collide_row(grid, solid, src, out, op, row),
+            Isa::Baseline => stream_collide_row::<T, K, L>(grid, solid, src, out, op, row),
             // SAFETY (both): `detect` found the instruction set on this CPU; the row contract is
             // that of `stream_collide_row`, which this task meets (one task per row).
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 => unsafe { stream_collide_row_avx2(grid, solid, src, out, op, row) },
+            Isa::Avx2 => unsafe {
+                stream_collide_row_avx2::<T, K, L>(grid, solid, src, out, op, row)
+            },
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx512 => unsafe { stream_collide_row_avx512(grid, solid, src, out, op, row) },
+            Isa::Avx512 => unsafe {
+                stream_collide_row_avx512::<T, K, L>(grid, solid, src, out, op, row)
+            },
         });
 }
 
@@ -125,7 +146,7 @@ fn stream_collide_with<T: Real, K: ChunkCollision<T>>(
 /// fuses a multiply and an add into an FMA on its own).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-fn stream_collide_row_avx2<T: Real, K: ChunkCollision<T>>(
+fn stream_collide_row_avx2<T: Real, K: ChunkCollision<T>, const L: usize>(
     grid: &Grid,
     solid: &[bool],
     src: &[T],
@@ -133,13 +154,13 @@ fn stream_collide_row_avx2<T: Real, K: ChunkCollision<T>>(
     op: &K,
     row: usize,
 ) {
-    stream_collide_row(grid, solid, src, out, op, row);
+    stream_collide_row::<T, K, L>(grid, solid, src, out, op, row);
 }
 
-/// `stream_collide_row` compiled for AVX-512: a chunk is one 16-lane f32 vector per direction.
+/// `stream_collide_row` compiled for AVX-512: a chunk is one register per direction.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-fn stream_collide_row_avx512<T: Real, K: ChunkCollision<T>>(
+fn stream_collide_row_avx512<T: Real, K: ChunkCollision<T>, const L: usize>(
     grid: &Grid,
     solid: &[bool],
     src: &[T],
@@ -147,13 +168,13 @@ fn stream_collide_row_avx512<T: Real, K: ChunkCollision<T>>(
     op: &K,
     row: usize,
 ) {
-    stream_collide_row(grid, solid, src, out, op, row);
+    stream_collide_row::<T, K, L>(grid, solid, src, out, op, row);
 }
 
 /// Streams and collides the cells of row `row` (y = row % ny, z = row / ny) into the lattice behind
 /// `out`, which must have the length of `src` and whose row `row` no other thread touches.
 #[inline(always)]
-fn stream_collide_row<T: Real, K: ChunkCollision<T>>(
+fn stream_collide_row<T: Real, K: ChunkCollision<T>, const L: usize>(
     grid: &Grid,
     solid: &[bool],
     src: &[T],
@@ -174,28 +195,28 @@ fn stream_collide_row<T: Real, K: ChunkCollision<T>>(
     }
     let base = nx * row;
     let dst_ptr = out.get() as *const T;
-    let mut g: Chunk<T> = [[T::zero(); LANES]; Q];
+    let mut g: Chunk<T, L> = [[T::zero(); L]; Q];
     let mut x0 = 0;
     while x0 < nx {
-        let len = LANES.min(nx - x0);
+        let len = L.min(nx - x0);
         let cell0 = base + x0;
         let mask = &solid[cell0..cell0 + len];
         if !mask.iter().all(|s| *s) {
-            prefetch(src, dst_ptr, &src_row, n, nx, x0, cell0);
+            prefetch::<T, L>(src, dst_ptr, &src_row, n, nx, x0, cell0);
             gather(&mut g, src, &src_row, nx, x0, len);
             op.apply(&mut g);
             // SAFETY: the chunk's cells lie in this row, which only this task writes.
             unsafe { store(&g, out, n, cell0, mask) };
         }
-        x0 += LANES;
+        x0 += L;
     }
 }
 
 /// Fills the chunk of cells x0 .. x0 + len with their streamed-in populations g_i(x - c_i), and
 /// the lanes past `len` with zeros (they are computed but never stored).
 #[inline(always)]
-fn gather<T: Real>(
-    g: &mut Chunk<T>,
+fn gather<T: Real, const L: usize>(
+    g: &mut Chunk<T, L>,
     src: &[T],
     src_row: &[usize; Q],
     nx: usize,
@@ -213,14 +234,14 @@ fn gather<T: Real>(
             len
         };
         let start = (row + x0 + lo).wrapping_add_signed(-(cx as isize));
-        if lo == 0 && hi == LANES {
-            g[i].copy_from_slice(&src[start..start + LANES]);
-        } else if len == LANES && lo == 1 {
-            g[i][1..].copy_from_slice(&src[start..start + LANES - 1]);
+        if lo == 0 && hi == L {
+            g[i].copy_from_slice(&src[start..start + L]);
+        } else if len == L && lo == 1 {
+            g[i][1..].copy_from_slice(&src[start..start + L - 1]);
             g[i][0] = src[row + nx - 1];
-        } else if len == LANES && hi == LANES - 1 {
-            g[i][..LANES - 1].copy_from_slice(&src[start..start + LANES - 1]);
-            g[i][LANES - 1] = src[row];
+        } else if len == L && hi == L - 1 {
+            g[i][..L - 1].copy_from_slice(&src[start..start + L - 1]);
+            g[i][L - 1] = src[row];
         } else {
             g[i][lo..hi].copy_from_slice(&src[start..start + (hi - lo)]);
             if lo == 1 {
@@ -235,14 +256,14 @@ fn gather<T: Real>(
 }
 
 /// How far ahead of the chunk being gathered the next sources are prefetched, in cells.
-const PREFETCH_AHEAD: usize = 2 * LANES;
+const PREFETCH_AHEAD: usize = 32;
 
 /// Asks for the source and destination lines of the chunk `PREFETCH_AHEAD` cells on, so that
 /// their loads overlap the collision of this chunk: the 38 streams of the structure-of-arrays
 /// lattice are more than the hardware prefetcher follows. Past the end of a row the addresses run
 /// on into the next row in y, which is the row this task usually takes next.
 #[inline(always)]
-fn prefetch<T>(
+fn prefetch<T, const L: usize>(
     src: &[T],
     dst: *const T,
     src_row: &[usize; Q],
@@ -254,7 +275,7 @@ fn prefetch<T>(
     #[cfg(target_arch = "x86_64")]
     {
         use std::arch::x86_64::{_MM_HINT_T0, _MM_HINT_T1, _mm_prefetch};
-        let last = LANES - 1;
+        let last = L - 1;
         let line = (64 / std::mem::size_of::<T>()).max(1);
         for i in 0..Q {
             // Wrapping arithmetic: a prefetch past the end of the lattice is harmless, a pointer
@@ -271,7 +292,7 @@ fn prefetch<T>(
                 // Every 64-byte line the chunk touches: a chunk of f64 not aligned to a line (the
                 // sources with c_x != 0 are one value off) spans three lines, not two.
                 let mut l = 0;
-                while l < LANES {
+                while l < L {
                     _mm_prefetch::<_MM_HINT_T1>(s.wrapping_add(l) as *const i8);
                     _mm_prefetch::<_MM_HINT_T0>(d.wrapping_add(l) as *const i8);
                     l += line;
@@ -298,12 +319,18 @@ fn prefetch<T>(
 /// `out` must point to a lattice of `Q * n` values, `cell0 + mask.len() <= n`, and no other thread
 /// may touch those cells meanwhile.
 #[inline(always)]
-unsafe fn store<T: Real>(g: &Chunk<T>, out: SharedMut<T>, n: usize, cell0: usize, mask: &[bool]) {
+unsafe fn store<T: Real, const L: usize>(
+    g: &Chunk<T, L>,
+    out: SharedMut<T>,
+    n: usize,
+    cell0: usize,
+    mask: &[bool],
+) {
     let p = out.get();
-    if mask.len() == LANES && !mask.iter().any(|s| *s) {
+    if mask.len() == L && !mask.iter().any(|s| *s) {
         for i in 0..Q {
-            // SAFETY: per the contract, i * n + cell0 + LANES <= Q * n and the range is ours.
-            unsafe { std::ptr::copy_nonoverlapping(g[i].as_ptr(), p.add(i * n + cell0), LANES) };
+            // SAFETY: per the contract, i * n + cell0 + L <= Q * n and the range is ours.
+            unsafe { std::ptr::copy_nonoverlapping(g[i].as_ptr(), p.add(i * n + cell0), L) };
         }
     } else {
         for (l, s) in mask.iter().enumerate() {
