@@ -3,8 +3,20 @@
 //! Cell x gathers g_i(x - c_i) from the post-collision lattice of the last step (solid neighbours
 //! hold the reflected populations that `bounce_back_links` put there), collides, and stores the
 //! result in the other lattice. Solid cells are left untouched. Parallel over (y, z) rows.
+//!
+//! For speed a row is processed in chunks of `L` cells along x: the sources of one direction
+//! for consecutive cells are consecutive in the structure-of-arrays lattice, so each chunk is
+//! gathered with 19 contiguous copies (only the two cells at the row ends need the periodic wrap),
+//! collided by `collide_lanes.rs` in loops over lanes that the compiler vectorises, and stored
+//! with the solid mask (solid cells are computed with their chunk and not stored). The next
+//! chunks' lines are prefetched, and the row loop is compiled for AVX2 and AVX-512 besides the
+//! build's baseline and picked at run time. Each lane performs exactly the scalar operations of
+//! `collide::collide`, so the result is bit for bit that of the per-cell formulation, which
+//! tests/fluid_cpu_fast_path.rs checks. This file must not touch the arithmetic of the operator:
+//! `collide.rs` stays its one definition.
 
-use super::collide::{Relaxation, collide};
+use super::collide::Relaxation;
+use super::collide_lanes::{Chunk, ChunkCollision, Ladd, TwoRate};
 use super::{Real, SharedMut};
 use crate::fluid::Grid;
 use crate::lattice::{C, Q};
@@ -19,7 +31,6 @@ pub fn stream_collide<T: Real>(
     rho0: T,
     force: [T; 3],
 ) {
-    let (nx, ny, nz) = (grid.nx, grid.ny, grid.nz);
     let n = grid.cells();
     assert_eq!(
         src.len(),
@@ -31,49 +42,304 @@ pub fn stream_collide<T: Real>(
         Q * n,
         "destination lattice should hold 19 populations per cell"
     );
+    assert_eq!(solid.len(), n, "solid mask should hold one flag per cell");
+    // The operator is chosen once here, not per cell, so the lane loops hold no branch.
+    match *relax {
+        Relaxation::TwoRate {
+            omega_plus,
+            omega_minus,
+        } => {
+            let op = TwoRate {
+                omega_plus: T::of(omega_plus),
+                omega_minus: T::of(omega_minus),
+                rho0,
+                force,
+            };
+            stream_collide_with(grid, solid, src, dst, &op);
+        }
+        Relaxation::Ladd {
+            lambda_shear,
+            lambda_bulk,
+        } => {
+            let op = Ladd {
+                lambda_shear: T::of(lambda_shear),
+                lambda_bulk: T::of(lambda_bulk),
+                rho0,
+                force,
+            };
+            stream_collide_with(grid, solid, src, dst, &op);
+        }
+    }
+}
+
+/// The widest vector instruction set this CPU has, for the row loop.
+#[derive(Clone, Copy)]
+enum Isa {
+    /// Whatever the build targets (SSE2 on a default x86-64 build).
+    Baseline,
+    #[cfg(target_arch = "x86_64")]
+    Avx2,
+    #[cfg(target_arch = "x86_64")]
+    Avx512,
+}
+
+impl Isa {
+    fn detect() -> Self {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                return Isa::Avx512;
+            }
+            if std::arch::is_x86_feature_detected!("avx2") {
+                return Isa::Avx2;
+            }
+        }
+        Isa::Baseline
+    }
+}
+
+/// Picks the chunk width: `L` cells with 64 bytes per direction, one cache line and one AVX-512
+/// register, so 16 f32 or 8 f64. 16 f64 lanes measured a third slower in Ladd (its live values
+/// no longer fit the registers), 8 f32 lanes half as fast as 16.
+fn stream_collide_with<T: Real, K: ChunkCollision<T>>(
+    grid: &Grid,
+    solid: &[bool],
+    src: &[T],
+    dst: &mut [T],
+    op: &K,
+) {
+    if std::mem::size_of::<T>() == 4 {
+        stream_collide_chunked::<T, K, 16>(grid, solid, src, dst, op);
+    } else {
+        stream_collide_chunked::<T, K, 8>(grid, solid, src, dst, op);
+    }
+}
+
+fn stream_collide_chunked<T: Real, K: ChunkCollision<T>, const L: usize>(
+    grid: &Grid,
+    solid: &[bool],
+    src: &[T],
+    dst: &mut [T],
+    op: &K,
+) {
     let out = SharedMut::new(dst.as_mut_ptr());
-    (0..ny * nz).into_par_iter().for_each(|row| {
-        let y = row % ny;
-        let z = row / ny;
-        // Row start of the source of each direction, wrapped periodically in y and z.
-        let mut src_row = [0usize; Q];
+    let isa = Isa::detect();
+    (0..grid.ny * grid.nz)
+        .into_par_iter()
+        .for_each(|row| match isa {
+            Isa::Baseline => stream_collide_row::<T, K, L>(grid, solid, src, out, op, row),
+            // SAFETY (both): `detect` found the instruction set on this CPU; the row contract is
+            // that of `stream_collide_row`, which this task meets (one task per row).
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2 => unsafe {
+                stream_collide_row_avx2::<T, K, L>(grid, solid, src, out, op, row)
+            },
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx512 => unsafe {
+                stream_collide_row_avx512::<T, K, L>(grid, solid, src, out, op, row)
+            },
+        });
+}
+
+/// `stream_collide_row` compiled for AVX2: the lane loops run 8 f32 or 4 f64 lanes at a time.
+/// Vector width changes no result: every lane still does its own scalar operations (Rust never
+/// fuses a multiply and an add into an FMA on its own).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn stream_collide_row_avx2<T: Real, K: ChunkCollision<T>, const L: usize>(
+    grid: &Grid,
+    solid: &[bool],
+    src: &[T],
+    out: SharedMut<T>,
+    op: &K,
+    row: usize,
+) {
+    stream_collide_row::<T, K, L>(grid, solid, src, out, op, row);
+}
+
+/// `stream_collide_row` compiled for AVX-512: a chunk is one register per direction.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn stream_collide_row_avx512<T: Real, K: ChunkCollision<T>, const L: usize>(
+    grid: &Grid,
+    solid: &[bool],
+    src: &[T],
+    out: SharedMut<T>,
+    op: &K,
+    row: usize,
+) {
+    stream_collide_row::<T, K, L>(grid, solid, src, out, op, row);
+}
+
+/// Streams and collides the cells of row `row` (y = row % ny, z = row / ny) into the lattice behind
+/// `out`, which must have the length of `src` and whose row `row` no other thread touches.
+#[inline(always)]
+fn stream_collide_row<T: Real, K: ChunkCollision<T>, const L: usize>(
+    grid: &Grid,
+    solid: &[bool],
+    src: &[T],
+    out: SharedMut<T>,
+    op: &K,
+    row: usize,
+) {
+    let (nx, ny, nz) = (grid.nx, grid.ny, grid.nz);
+    let n = grid.cells();
+    let y = row % ny;
+    let z = row / ny;
+    // Start of the source row of each direction, wrapped periodically in y and z.
+    let mut src_row = [0usize; Q];
+    for i in 0..Q {
+        let sy = (y as i64 - C[i][1] as i64).rem_euclid(ny as i64) as usize;
+        let sz = (z as i64 - C[i][2] as i64).rem_euclid(nz as i64) as usize;
+        src_row[i] = i * n + nx * (sy + ny * sz);
+    }
+    let base = nx * row;
+    let dst_ptr = out.get() as *const T;
+    let mut g: Chunk<T, L> = [[T::zero(); L]; Q];
+    let mut x0 = 0;
+    while x0 < nx {
+        let len = L.min(nx - x0);
+        let cell0 = base + x0;
+        let mask = &solid[cell0..cell0 + len];
+        if !mask.iter().all(|s| *s) {
+            prefetch::<T, L>(src, dst_ptr, &src_row, n, nx, x0, cell0);
+            gather(&mut g, src, &src_row, nx, x0, len);
+            op.apply(&mut g);
+            // SAFETY: the chunk's cells lie in this row, which only this task writes.
+            unsafe { store(&g, out, n, cell0, mask) };
+        }
+        x0 += L;
+    }
+}
+
+/// Fills the chunk of cells x0 .. x0 + len with their streamed-in populations g_i(x - c_i), and
+/// the lanes past `len` with zeros (they are computed but never stored).
+#[inline(always)]
+fn gather<T: Real, const L: usize>(
+    g: &mut Chunk<T, L>,
+    src: &[T],
+    src_row: &[usize; Q],
+    nx: usize,
+    x0: usize,
+    len: usize,
+) {
+    for i in 0..Q {
+        let cx = C[i][0];
+        let row = src_row[i];
+        // Only the first cell of a row (pulling from x = -1) and the last (from x = nx) wrap.
+        let lo = usize::from(cx == 1 && x0 == 0);
+        let hi = if cx == -1 && x0 + len == nx {
+            len - 1
+        } else {
+            len
+        };
+        let start = (row + x0 + lo).wrapping_add_signed(-(cx as isize));
+        if lo == 0 && hi == L {
+            g[i].copy_from_slice(&src[start..start + L]);
+        } else if len == L && lo == 1 {
+            g[i][1..].copy_from_slice(&src[start..start + L - 1]);
+            g[i][0] = src[row + nx - 1];
+        } else if len == L && hi == L - 1 {
+            g[i][..L - 1].copy_from_slice(&src[start..start + L - 1]);
+            g[i][L - 1] = src[row];
+        } else {
+            g[i][lo..hi].copy_from_slice(&src[start..start + (hi - lo)]);
+            if lo == 1 {
+                g[i][0] = src[row + nx - 1];
+            }
+            if hi < len {
+                g[i][len - 1] = src[row];
+            }
+            g[i][len..].fill(T::zero());
+        }
+    }
+}
+
+/// How far ahead of the chunk being gathered the next sources are prefetched, in cells.
+const PREFETCH_AHEAD: usize = 32;
+
+/// Asks for the source and destination lines of the chunk `PREFETCH_AHEAD` cells on, so that
+/// their loads overlap the collision of this chunk: the 38 streams of the structure-of-arrays
+/// lattice are more than the hardware prefetcher follows. Past the end of a row the addresses run
+/// on into the next row in y, which is the row this task usually takes next.
+#[inline(always)]
+fn prefetch<T, const L: usize>(
+    src: &[T],
+    dst: *const T,
+    src_row: &[usize; Q],
+    n: usize,
+    nx: usize,
+    x0: usize,
+    cell0: usize,
+) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::{_MM_HINT_T0, _MM_HINT_T1, _mm_prefetch};
+        let last = L - 1;
+        let line = (64 / std::mem::size_of::<T>()).max(1);
         for i in 0..Q {
-            let sy = (y as i64 - C[i][1] as i64).rem_euclid(ny as i64) as usize;
-            let sz = (z as i64 - C[i][2] as i64).rem_euclid(nz as i64) as usize;
-            src_row[i] = nx * (sy + ny * sz);
-        }
-        let base = nx * row;
-        let mut g = [T::zero(); Q];
-        for x in 0..nx {
-            let cell = base + x;
-            if solid[cell] {
-                continue;
-            }
-            for i in 0..Q {
-                let sx = match C[i][0] {
-                    1 => {
-                        if x == 0 {
-                            nx - 1
-                        } else {
-                            x - 1
-                        }
-                    }
-                    -1 => {
-                        if x + 1 == nx {
-                            0
-                        } else {
-                            x + 1
-                        }
-                    }
-                    _ => x,
-                };
-                g[i] = src[i * n + src_row[i] + sx];
-            }
-            collide(&mut g, relax, rho0, force);
-            for (i, v) in g.iter().enumerate() {
-                // SAFETY: each cell index is written by exactly one row task.
-                unsafe { *out.get().add(i * n + cell) = *v };
+            // Wrapping arithmetic: a prefetch past the end of the lattice is harmless, a pointer
+            // formed by `add` past it would not be.
+            let s = src.as_ptr().wrapping_add(src_row[i] + x0 + PREFETCH_AHEAD);
+            let d = dst.wrapping_add(i * n + cell0 + PREFETCH_AHEAD);
+            // Sources go to L2 only: on grids of 2^k cells per lattice plane the streams lie a
+            // multiple of 4 KiB apart, so the nine directions without a y offset and the 19
+            // destinations compete for one L1 set of 12 ways; T1 measured a little faster than
+            // T0 (64^3, best of 5: f32 BGK 96 -> 102 MLUPS, f64 level). Destinations go to L1,
+            // where the stores need them (without their prefetch f64 drops by a quarter).
+            // SAFETY: prefetch never faults and reads nothing into the program.
+            unsafe {
+                // Every 64-byte line the chunk touches: a chunk of f64 not aligned to a line (the
+                // sources with c_x != 0 are one value off) spans three lines, not two.
+                let mut l = 0;
+                while l < L {
+                    _mm_prefetch::<_MM_HINT_T1>(s.wrapping_add(l) as *const i8);
+                    _mm_prefetch::<_MM_HINT_T0>(d.wrapping_add(l) as *const i8);
+                    l += line;
+                }
+                _mm_prefetch::<_MM_HINT_T1>(s.wrapping_add(last) as *const i8);
+                _mm_prefetch::<_MM_HINT_T0>(d.wrapping_add(last) as *const i8);
+                if x0 == 0 && C[i][0] == 1 {
+                    // The wrapped source of the next row's first cell, x = nx - 1 of its source
+                    // row: the prefetches running along the rows reach it only after it is read
+                    // (it was the hottest load left, 7% of the time, and is gone with this).
+                    let w = src.as_ptr().wrapping_add(src_row[i] + 2 * nx - 1);
+                    _mm_prefetch::<_MM_HINT_T1>(w as *const i8);
+                }
             }
         }
-    });
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (src, dst, src_row, n, nx, x0, cell0);
+}
+
+/// Writes the chunk's fluid cells (`mask` false) to the lattice behind `out`.
+///
+/// # Safety
+/// `out` must point to a lattice of `Q * n` values, `cell0 + mask.len() <= n`, and no other thread
+/// may touch those cells meanwhile.
+#[inline(always)]
+unsafe fn store<T: Real, const L: usize>(
+    g: &Chunk<T, L>,
+    out: SharedMut<T>,
+    n: usize,
+    cell0: usize,
+    mask: &[bool],
+) {
+    let p = out.get();
+    if mask.len() == L && !mask.iter().any(|s| *s) {
+        for i in 0..Q {
+            // SAFETY: per the contract, i * n + cell0 + L <= Q * n and the range is ours.
+            unsafe { std::ptr::copy_nonoverlapping(g[i].as_ptr(), p.add(i * n + cell0), L) };
+        }
+    } else {
+        for (l, s) in mask.iter().enumerate() {
+            if !s {
+                for i in 0..Q {
+                    // SAFETY: as above, for the single cell cell0 + l.
+                    unsafe { *p.add(i * n + cell0 + l) = g[i][l] };
+                }
+            }
+        }
+    }
 }
