@@ -74,7 +74,9 @@ fn a_key_the_scene_lacks_and_an_invalid_value_are_refused_with_the_run() {
         other => panic!("expected a bad key, got {other:?}"),
     }
     let bad_value = SWEEP.replace("[0.7, 0.8, 1.0]", "[0.7, 0.4]");
-    let e = Sweep::read(&write(dir.path(), &bad_value)).expect_err("tau = 0.4 is unstable").to_string();
+    let e = Sweep::read(&write(dir.path(), &bad_value))
+        .expect_err("tau = 0.4 is unstable")
+        .to_string();
     assert!(e.contains("fluid.tau = 0.4") && e.contains("run 2"), "{e}");
 }
 
@@ -90,7 +92,8 @@ fn a_local_sweep_runs_every_scene_to_completion() {
     for i in 0..6 {
         let h5 = dir.path().join(format!("runs/run_{i:03}.h5"));
         assert!(h5.exists(), "{} is missing", h5.display());
-        let log = std::fs::read_to_string(dir.path().join(format!("runs/run_{i:03}.log"))).expect("log");
+        let log =
+            std::fs::read_to_string(dir.path().join(format!("runs/run_{i:03}.log"))).expect("log");
         assert!(log.contains("completed: 50 steps"), "{log}");
     }
 }
