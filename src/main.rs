@@ -199,11 +199,9 @@ fn info() -> Result<()> {
         }
     }
     let auto = if adapters.iter().any(|a| a.hardware) {
-        "gpu on the hardware adapter (cpu in f64 if the scene asks for f64)"
-    } else if !adapters.is_empty() {
-        "gpu on the software adapter, measured faster than the cpu backend (cpu if the scene asks for f64)"
+        "gpu on the hardware adapter (cpu if the scene asks for f64)"
     } else {
-        "cpu (no adapter)"
+        "cpu (no hardware GPU; the CPU backend was measured faster than the software adapter)"
     };
     println!("  auto  {auto}");
     Ok(())

@@ -86,11 +86,11 @@ pub fn open_backend(
     let gpu_wanted = match choice {
         BackendChoice::Gpu => true,
         BackendChoice::Cpu => false,
-        // A hardware GPU first; otherwise the software adapter, which ran 1.6 to 1.8 times faster
-        // than the CPU backend on 2 cores (f32, 64^3 to 140^3; README, throughput); the CPU
-        // backend only when there is no adapter or the scene asks for f64, which the GPU lacks.
+        // A hardware GPU when there is one (and the scene does not ask for f64, which the GPU
+        // lacks); otherwise the CPU backend, which ran 2 to 4 times faster than the software
+        // adapter on 2 cores, even in f64 (README, throughput).
         BackendChoice::Auto => {
-            plan.precision != Some(Precision::F64) && !crate::fluid::gpu::list_adapters().is_empty()
+            plan.precision != Some(Precision::F64) && crate::fluid::gpu::hardware_gpu_present()
         }
     };
     let mut fluid: Box<dyn FluidSolver> = if gpu_wanted {
