@@ -86,6 +86,14 @@ enum Command {
 }
 
 fn main() -> Result<()> {
+    // Mesa's Vulkan loader prints "XDG_RUNTIME_DIR is invalid or not set" on every adapter probe
+    // when the variable is missing (headless machines, batch jobs); the message is harmless but
+    // reads like a failure, so point it at the temporary folder before any thread starts.
+    if std::env::var_os("XDG_RUNTIME_DIR").is_none_or(|d| !std::path::Path::new(&d).is_dir()) {
+        // SAFETY: nothing else runs yet: no thread has been started and no environment is read
+        // concurrently.
+        unsafe { std::env::set_var("XDG_RUNTIME_DIR", std::env::temp_dir()) };
+    }
     env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("warn")).init();
     let cli = Cli::parse();
     match cli.command {
