@@ -45,14 +45,14 @@ pub fn plan_bodies(
         value,
         allowed,
     };
+    if s.actuation.is_some() && s.cilia.is_none() {
+        return Err(invalid(
+            "actuation",
+            "present".into(),
+            "an [actuation] needs a [cilia] section to drive".into(),
+        ));
+    }
     if s.cilia.is_none() && s.particles.is_empty() {
-        if s.actuation.is_some() {
-            return Err(invalid(
-                "actuation",
-                "present".into(),
-                "an [actuation] needs a [cilia] section to drive".into(),
-            ));
-        }
         return Ok(None);
     }
     if periodic[1] {
@@ -117,14 +117,8 @@ pub fn plan_bodies(
     };
 
     let actuation = match (&s.actuation, &cilia) {
-        (None, _) => None,
-        (Some(_), None) => {
-            return Err(invalid(
-                "actuation",
-                "present".into(),
-                "an [actuation] needs a [cilia] section to drive".into(),
-            ));
-        }
+        // An actuation without cilia was refused above.
+        (None, _) | (Some(_), None) => None,
         (Some(a), Some((spec, _))) => {
             let nominal = BeamProperties {
                 youngs_modulus: spec.youngs_modulus,
