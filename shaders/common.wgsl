@@ -14,8 +14,9 @@ struct Params {
     link_count: u32,
     lambda_shear: f32,
     lambda_bulk: f32,
-    pad0: u32,
-    pad1: u32,
+    // k_B T of the thermal noise and the key of this step's draws (zero without fluctuations).
+    noise_kt: f32,
+    noise_key: u32,
     force: vec4<f32>,
     mrt_s_nu: f32,
     mrt_s_e: f32,

@@ -35,7 +35,17 @@ fn layouts() -> Vec<PopulationLayout> {
 fn every_generated_kernel_parses_and_validates_with_naga() {
     for layout in layouts() {
         for op in [OperatorKind::TwoRate, OperatorKind::Ladd, OperatorKind::Mrt] {
-            validate("stream_collide", &codegen::stream_collide(&layout, op));
+            validate(
+                "stream_collide",
+                &codegen::stream_collide(&layout, op, false),
+            );
+        }
+        // The thermal variants (MRT has none).
+        for op in [OperatorKind::TwoRate, OperatorKind::Ladd] {
+            validate(
+                "stream_collide",
+                &codegen::stream_collide(&layout, op, true),
+            );
         }
         let links = codegen::bounce_back_links(&layout);
         for entry in [
@@ -56,8 +66,15 @@ fn every_generated_kernel_parses_and_validates_with_naga() {
 /// times slower on lavapipe (DESIGN.md).
 #[test]
 fn the_stream_collide_kernel_has_no_loops_over_directions() {
-    for op in [OperatorKind::TwoRate, OperatorKind::Ladd, OperatorKind::Mrt] {
-        let src = codegen::stream_collide(&layouts()[0], op);
+    let variants = [
+        (OperatorKind::TwoRate, false),
+        (OperatorKind::Ladd, false),
+        (OperatorKind::Mrt, false),
+        (OperatorKind::TwoRate, true),
+        (OperatorKind::Ladd, true),
+    ];
+    for (op, thermal) in variants {
+        let src = codegen::stream_collide(&layouts()[0], op, thermal);
         assert!(
             !src.contains("for (") && !src.contains("loop {"),
             "{op:?} kernel contains a loop"
@@ -108,8 +125,8 @@ fn host_and_wgsl_structs_have_the_same_layout() {
         ("link_count", offset_of!(FluidParams, link_count)),
         ("lambda_shear", offset_of!(FluidParams, lambda_shear)),
         ("lambda_bulk", offset_of!(FluidParams, lambda_bulk)),
-        ("pad0", offset_of!(FluidParams, pad0)),
-        ("pad1", offset_of!(FluidParams, pad1)),
+        ("noise_kt", offset_of!(FluidParams, noise_kt)),
+        ("noise_key", offset_of!(FluidParams, noise_key)),
         ("force", offset_of!(FluidParams, force)),
         ("mrt_s_nu", offset_of!(FluidParams, mrt_s_nu)),
         ("mrt_s_e", offset_of!(FluidParams, mrt_s_e)),

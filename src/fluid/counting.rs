@@ -120,6 +120,13 @@ impl FluidSolver for CountingFluid {
         bump(&self.counts.steps);
         self.inner.step()
     }
+    fn set_fluctuations(
+        &mut self,
+        fluctuations: Option<crate::fluid::fluctuations::Fluctuations>,
+        next_step: u64,
+    ) -> Result<(), FluidError> {
+        self.inner.set_fluctuations(fluctuations, next_step)
+    }
     fn link_forces(&mut self, out: &mut Vec<[f64; 3]>) -> Result<(), FluidError> {
         bump(&self.counts.link_forces);
         self.inner.link_forces(out)

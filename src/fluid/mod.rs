@@ -29,6 +29,7 @@ pub mod boundary;
 pub mod collision;
 pub mod counting;
 pub mod cpu;
+pub mod fluctuations;
 pub mod geometry;
 pub mod gpu;
 pub mod links;
@@ -266,6 +267,9 @@ pub enum FluidError {
     /// The GPU reported an error.
     #[error("GPU error: {0}")]
     Gpu(String),
+    /// Thermal fluctuations cannot be run as asked.
+    #[error("thermal fluctuations: {0}")]
+    Fluctuations(String),
 }
 
 /// What a fluid backend offers the stepper. Values cross this interface in f64 whatever the
@@ -305,6 +309,14 @@ pub trait FluidSolver {
     fn set_body_force(&mut self, force: [f64; 3]);
     /// Advances one LB step: bounce-back links, then stream and collide.
     fn step(&mut self) -> Result<(), FluidError>;
+    /// Turns thermal fluctuations on (checked against the operator and the rest density) or off,
+    /// from the next step on, which is step `next_step` of the run (0 for a run starting now, the
+    /// checkpoint's step for a resumed one): it keys the draws.
+    fn set_fluctuations(
+        &mut self,
+        fluctuations: Option<fluctuations::Fluctuations>,
+        next_step: u64,
+    ) -> Result<(), FluidError>;
     /// Momentum-exchange force on the wall of every link, computed during the last step.
     fn link_forces(&mut self, out: &mut Vec<[f64; 3]>) -> Result<(), FluidError>;
     /// Density and velocity of every cell after the last step.

@@ -2,7 +2,8 @@
 //! driving of the fluid (body force, its oscillation, the initial flow). Part of [`super::plan`].
 //!
 //! Every number is finite and within a range stated with its reason in `limits.rs`; the operator
-//! is refused here when the fluid backend would refuse it, so that `check` and `run` agree.
+//! is refused here when the fluid backend would refuse it, so that `check` and `run` agree. The
+//! thermal fluctuations (`kt`, `noise_seed`) are checked here too.
 
 use super::limits::{Bound, Check, DENSITY_RANGE, MAX_ANGULAR_FREQUENCY, MAX_TAU, norm};
 
@@ -13,6 +14,7 @@ use super::plan::Precision;
 use super::{FluidConfig, SceneError};
 use crate::fluid::Collision;
 use crate::fluid::collision::MrtRates;
+use crate::fluid::fluctuations::Fluctuations;
 
 /// The MRT rates of `[fluid]`: each key given is finite and in (0, 2), the others take the
 /// d'Humieres et al. (2002) values; `mrt_magic` sets s_q and s_m in place of their keys.
@@ -72,6 +74,7 @@ pub(super) struct FluidPlan {
     pub body_force: [f64; 3],
     pub body_force_omega: f64,
     pub initial_velocity: [f64; 3],
+    pub fluctuations: Option<Fluctuations>,
     pub warnings: Vec<String>,
 }
 
@@ -234,6 +237,7 @@ pub(super) fn plan_fluid(
         "an angular frequency in [0, pi] per step: a force cannot oscillate faster than the Nyquist \
          frequency of the time step",
     )?;
+    let fluctuations = plan_fluctuations(check, f, collision, rho0, max_speed)?;
     Ok(FluidPlan {
         collision,
         precision,
@@ -241,6 +245,65 @@ pub(super) fn plan_fluid(
         body_force: f.body_force,
         body_force_omega,
         initial_velocity: f.initial_velocity,
+        fluctuations,
         warnings,
     })
+}
+
+/// The peak of the thermal speed the guard must tolerate, in thermal speeds sqrt(kT / rho): the
+/// largest of 10^9 Gaussian values (cells times checked steps) lies near 6 standard deviations.
+pub const THERMAL_PEAK: f64 = 6.0;
+
+/// Checks `fluid.kt` and `fluid.noise_seed`.
+fn plan_fluctuations(
+    check: &Check,
+    f: &FluidConfig,
+    collision: Collision,
+    rho0: f64,
+    max_speed: f64,
+) -> Result<Option<Fluctuations>, SceneError> {
+    let Some(kt) = f.kt else {
+        if let Some(seed) = f.noise_seed {
+            return Err(check.invalid(
+                "fluid.noise_seed",
+                seed,
+                "a seed only together with fluid.kt, which turns thermal fluctuations on",
+            ));
+        }
+        return Ok(None);
+    };
+    let seed = match f.noise_seed {
+        None => 1,
+        Some(s) => u32::try_from(s).map_err(|_| {
+            check.invalid(
+                "fluid.noise_seed",
+                s,
+                "an integer from 0 to 2^32 - 1 = 4294967295",
+            )
+        })?,
+    };
+    let fluctuations = Fluctuations { kt, seed };
+    if let Err(reason) = fluctuations.check(rho0, &collision.into()) {
+        let allowed = if collision.name() == "mrt" {
+            format!("{reason}; choose fluid.collision = \"bgk\", \"trt\" or \"ladd\"")
+        } else {
+            format!(
+                "{reason}; give a thermal energy in (0, {} x fluid.density]",
+                crate::fluid::fluctuations::MAX_KT_OVER_RHO
+            )
+        };
+        return Err(check.invalid("fluid.kt", format!("{kt:?}"), allowed));
+    }
+    let peak = THERMAL_PEAK * (kt / rho0).sqrt();
+    if peak >= max_speed {
+        return Err(check.invalid(
+            "fluid.kt",
+            format!("{kt:?}"),
+            format!(
+                "a thermal energy whose thermal speed sqrt(kT / rho0) = {:.3e}, times {THERMAL_PEAK} for                  its peaks, stays below run.max_speed = {max_speed}: otherwise the stability guard                  stops the run on an ordinary thermal fluctuation (raise run.max_speed or lower fluid.kt)",
+                (kt / rho0).sqrt()
+            ),
+        ));
+    }
+    Ok(Some(fluctuations))
 }

@@ -171,6 +171,13 @@ pub struct FluidConfig {
     /// Initial uniform velocity (default zero).
     #[serde(default)]
     pub initial_velocity: [f64; 3],
+    /// Thermal energy k_B T in lattice units for thermal fluctuations (fluctuating LBM, with the
+    /// bgk, trt or ladd operator); absent: none.
+    #[serde(default)]
+    pub kt: Option<f64>,
+    /// Seed of the thermal draws, 0 to 2^32 - 1 (default 1; needs `kt`).
+    #[serde(default)]
+    pub noise_seed: Option<i64>,
 }
 
 impl Default for FluidConfig {

@@ -74,6 +74,8 @@ pub struct Plan {
     pub body_force: [f64; 3],
     pub body_force_omega: f64,
     pub initial_velocity: [f64; 3],
+    /// Thermal fluctuations of the fluid, when the scene asks for them (`fluid.kt`).
+    pub fluctuations: Option<crate::fluid::fluctuations::Fluctuations>,
     pub steps: u64,
     pub backend: BackendChoice,
     pub max_speed: f64,
@@ -467,6 +469,7 @@ impl Plan {
             body_force: f.body_force,
             body_force_omega: f.body_force_omega,
             initial_velocity: f.initial_velocity,
+            fluctuations: f.fluctuations,
             steps,
             backend,
             max_speed,

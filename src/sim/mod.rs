@@ -228,6 +228,9 @@ pub fn open_backend(
         ))?;
     }
     fluid.set_links(&walls.links)?;
+    if plan.fluctuations.is_some() {
+        fluid.set_fluctuations(plan.fluctuations, 0)?;
+    }
     Ok(fluid)
 }
 
@@ -384,6 +387,11 @@ impl Simulation {
             )));
         }
         self.fluid.set_populations(&ck.populations)?;
+        if self.plan.fluctuations.is_some() {
+            // The draws of the steps to come are those an uninterrupted run would make.
+            self.fluid
+                .set_fluctuations(self.plan.fluctuations, ck.step)?;
+        }
         self.step = ck.step;
         if let Some(solids) = &mut self.solids {
             solids.restore(ck.step as f64, |name| ck.arrays.get(name).cloned())?;

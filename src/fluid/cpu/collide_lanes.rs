@@ -389,7 +389,9 @@ fn collide_mrt<T: Real, const L: usize>(
 /// always-inlined method rather than a closure, so that the operator is compiled into each
 /// instruction-set variant of the row loop (`stream_collide`) instead of being called from it.
 pub(crate) trait ChunkCollision<T>: Sync {
-    fn apply<const L: usize>(&self, g: &mut Chunk<T, L>);
+    /// Collides the chunk whose first lane is cell `cell0` (lanes past the row's end hold zeros
+    /// and are not stored).
+    fn apply<const L: usize>(&self, g: &mut Chunk<T, L>, cell0: usize);
 }
 
 /// BGK / TRT: the rates omega_+ and omega_-, the rest density and the body force.
@@ -402,7 +404,7 @@ pub(crate) struct TwoRate<T> {
 
 impl<T: Real> ChunkCollision<T> for TwoRate<T> {
     #[inline(always)]
-    fn apply<const L: usize>(&self, g: &mut Chunk<T, L>) {
+    fn apply<const L: usize>(&self, g: &mut Chunk<T, L>, _cell0: usize) {
         collide_two_rate(g, self.omega_plus, self.omega_minus, self.rho0, self.force);
     }
 }
@@ -417,7 +419,7 @@ pub(crate) struct Ladd<T> {
 
 impl<T: Real> ChunkCollision<T> for Ladd<T> {
     #[inline(always)]
-    fn apply<const L: usize>(&self, g: &mut Chunk<T, L>) {
+    fn apply<const L: usize>(&self, g: &mut Chunk<T, L>, _cell0: usize) {
         collide_ladd(
             g,
             self.lambda_shear,
@@ -437,7 +439,7 @@ pub(crate) struct Mrt<T> {
 
 impl<T: Real> ChunkCollision<T> for Mrt<T> {
     #[inline(always)]
-    fn apply<const L: usize>(&self, g: &mut Chunk<T, L>) {
+    fn apply<const L: usize>(&self, g: &mut Chunk<T, L>, _cell0: usize) {
         collide_mrt(g, &self.rates, self.rho0, self.force);
     }
 }

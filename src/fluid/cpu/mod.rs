@@ -18,6 +18,7 @@ use super::Relaxation;
 use super::boundary::{
     CheckedLinks, MovingLinkChecker, apply_node_changes, check_fixed_links, validate_node_changes,
 };
+use super::fluctuations::{Fluctuations, NoiseModes, step_key};
 use super::{
     Fields, FluidError, FluidSetup, FluidSolver, Grid, Link, LinkForce, NodeChange, NodeExchange,
 };
@@ -82,6 +83,10 @@ pub struct CpuFluid<T: Real> {
     changes_pending: bool,
     checker: MovingLinkChecker,
     scratch: Vec<u32>,
+    /// Thermal fluctuations, when on, with the amplitudes of the operator's modes.
+    fluctuations: Option<(Fluctuations, NoiseModes)>,
+    /// The index of the next step in the run, which keys its thermal draws.
+    noise_step: u64,
 }
 
 impl<T: Real> CpuFluid<T> {
@@ -113,6 +118,8 @@ impl<T: Real> CpuFluid<T> {
             changes_pending: false,
             checker: MovingLinkChecker::default(),
             scratch: Vec::new(),
+            fluctuations: None,
+            noise_step: 0,
         })
     }
 
@@ -256,16 +263,55 @@ impl<T: Real> FluidSolver for CpuFluid<T> {
                 T::of(self.rho0),
             );
         }
-        stream_collide::stream_collide(
-            &self.grid,
-            &self.solid,
-            &self.current,
-            &mut self.next,
-            &self.relaxation,
-            T::of(self.rho0),
-            self.body_force.map(T::of),
-        );
+        match self.fluctuations {
+            None => stream_collide::stream_collide(
+                &self.grid,
+                &self.solid,
+                &self.current,
+                &mut self.next,
+                &self.relaxation,
+                T::of(self.rho0),
+                self.body_force.map(T::of),
+            ),
+            Some((f, modes)) => {
+                let noise = stream_collide::StepNoise {
+                    kt: f.kt,
+                    modes,
+                    key: step_key(f.seed, self.noise_step),
+                };
+                stream_collide::stream_collide_fluctuating(
+                    &self.grid,
+                    &self.solid,
+                    &self.current,
+                    &mut self.next,
+                    &self.relaxation,
+                    T::of(self.rho0),
+                    self.body_force.map(T::of),
+                    &noise,
+                )
+            }
+        }
+        self.noise_step += 1;
         std::mem::swap(&mut self.current, &mut self.next);
+        Ok(())
+    }
+
+    fn set_fluctuations(
+        &mut self,
+        fluctuations: Option<Fluctuations>,
+        next_step: u64,
+    ) -> Result<(), FluidError> {
+        self.fluctuations = match fluctuations {
+            None => None,
+            Some(f) => {
+                f.check(self.rho0, &self.relaxation)
+                    .map_err(FluidError::Fluctuations)?;
+                // `check` refused the operators without modes.
+                let modes = NoiseModes::of(&self.relaxation).map_err(FluidError::Fluctuations)?;
+                Some((f, modes))
+            }
+        };
+        self.noise_step = next_step;
         Ok(())
     }
 

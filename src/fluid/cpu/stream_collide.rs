@@ -19,6 +19,7 @@ use super::collide::Relaxation;
 use super::collide_lanes::{Chunk, ChunkCollision, Ladd, Mrt, TwoRate};
 use super::{Real, SharedMut};
 use crate::fluid::Grid;
+use crate::fluid::fluctuations::{NoiseModes, add_noise, cell_draws};
 use crate::lattice::{C, Q};
 use rayon::prelude::*;
 
@@ -63,6 +64,62 @@ pub fn stream_collide_storing<T: Real>(
     force: [T; 3],
     stores: Stores,
 ) {
+    stream_collide_full(grid, solid, src, dst, relax, rho0, force, stores, None);
+}
+
+/// The thermal noise of one step for [`stream_collide_fluctuating`]: k_B T, the amplitudes of
+/// the operator's modes and the step's key (`fluctuations::step_key`).
+#[derive(Clone, Copy, Debug)]
+pub struct StepNoise {
+    pub kt: f64,
+    pub modes: NoiseModes,
+    pub key: u32,
+}
+
+/// [`stream_collide`] with thermal noise added to every fluid cell after its collision
+/// (`fluctuations::add_noise`, with the cell's pre-collision density).
+#[expect(
+    clippy::too_many_arguments,
+    reason = "the kernel's inputs as in `stream_collide`, and the step's noise"
+)]
+pub fn stream_collide_fluctuating<T: Real>(
+    grid: &Grid,
+    solid: &[bool],
+    src: &[T],
+    dst: &mut [T],
+    relax: &Relaxation,
+    rho0: T,
+    force: [T; 3],
+    noise: &StepNoise,
+) {
+    stream_collide_full(
+        grid,
+        solid,
+        src,
+        dst,
+        relax,
+        rho0,
+        force,
+        Stores::Auto,
+        Some(noise),
+    );
+}
+
+#[expect(
+    clippy::too_many_arguments,
+    reason = "the union of the public entry points' inputs"
+)]
+fn stream_collide_full<T: Real>(
+    grid: &Grid,
+    solid: &[bool],
+    src: &[T],
+    dst: &mut [T],
+    relax: &Relaxation,
+    rho0: T,
+    force: [T; 3],
+    stores: Stores,
+    noise: Option<&StepNoise>,
+) {
     let n = grid.cells();
     assert_eq!(
         src.len(),
@@ -87,7 +144,7 @@ pub fn stream_collide_storing<T: Real>(
                 rho0,
                 force,
             };
-            stream_collide_with(grid, solid, src, dst, &op, stores);
+            with_noise(grid, solid, src, dst, op, stores, noise, rho0);
         }
         Relaxation::Ladd {
             lambda_shear,
@@ -99,7 +156,7 @@ pub fn stream_collide_storing<T: Real>(
                 rho0,
                 force,
             };
-            stream_collide_with(grid, solid, src, dst, &op, stores);
+            with_noise(grid, solid, src, dst, op, stores, noise, rho0);
         }
         Relaxation::Mrt { .. } => {
             let rates = relax.mrt_rates().expect("an MRT relaxation has MRT rates");
@@ -108,7 +165,71 @@ pub fn stream_collide_storing<T: Real>(
                 rho0,
                 force,
             };
-            stream_collide_with(grid, solid, src, dst, &op, stores);
+            with_noise(grid, solid, src, dst, op, stores, noise, rho0);
+        }
+    }
+}
+
+/// Runs operator `op`, wrapped in the thermal noise when there is some.
+#[expect(
+    clippy::too_many_arguments,
+    reason = "the kernel's inputs, the operator and the step's noise"
+)]
+fn with_noise<T: Real, K: ChunkCollision<T>>(
+    grid: &Grid,
+    solid: &[bool],
+    src: &[T],
+    dst: &mut [T],
+    op: K,
+    stores: Stores,
+    noise: Option<&StepNoise>,
+    rho0: T,
+) {
+    match noise {
+        None => stream_collide_with(grid, solid, src, dst, &op, stores),
+        Some(noise) => {
+            let thermal = Thermal {
+                inner: op,
+                kt: T::of(noise.kt),
+                modes: noise.modes,
+                key: noise.key,
+                rho0,
+            };
+            stream_collide_with(grid, solid, src, dst, &thermal, stores)
+        }
+    }
+}
+
+/// An operator followed by the thermal noise of each lane's cell. The noise is added cell by
+/// cell with the scalar `fluctuations::add_noise`, so the chunked path and a per-cell one add the
+/// same values.
+struct Thermal<T, K> {
+    inner: K,
+    kt: T,
+    modes: NoiseModes,
+    key: u32,
+    rho0: T,
+}
+
+impl<T: Real, K: ChunkCollision<T>> ChunkCollision<T> for Thermal<T, K> {
+    #[inline(always)]
+    fn apply<const L: usize>(&self, g: &mut Chunk<T, L>, cell0: usize) {
+        let mut drho = [T::zero(); L];
+        for gi in g.iter() {
+            for l in 0..L {
+                drho[l] = drho[l] + gi[l];
+            }
+        }
+        self.inner.apply(g, cell0);
+        for (l, d) in drho.iter().enumerate() {
+            let mut cell: [T; Q] = std::array::from_fn(|i| g[i][l]);
+            // Cell indices enter the hash modulo 2^32 (lattices of more cells do not fit a GPU
+            // buffer's index either).
+            let draws = cell_draws(self.key, (cell0 + l) as u32);
+            add_noise(&mut cell, self.rho0 + *d, self.kt, &self.modes, &draws);
+            for i in 0..Q {
+                g[i][l] = cell[i];
+            }
         }
     }
 }
@@ -317,7 +438,7 @@ fn stream_collide_row<T: Real, K: ChunkCollision<T>, const L: usize>(
                 cell0,
             );
             gather(&mut g, src, &src_row, nx, x0, len);
-            op.apply(&mut g);
+            op.apply(&mut g, cell0);
             // SAFETY: the chunk's cells lie in this row, which only this task writes; with
             // `streaming` the lattice meets the alignment `streaming_stores` checked.
             unsafe { store(&g, out, n, cell0, mask, streaming) };

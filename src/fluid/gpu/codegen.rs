@@ -10,7 +10,7 @@
 //! validates every variant with naga.
 
 use super::buffers::PopulationLayout;
-use crate::fluid::NO_UPSTREAM;
+use crate::fluid::{NO_UPSTREAM, fluctuations};
 use crate::lattice::{C, MOMENTS, MRT_BASIS, MRT_NORMS, MRT_ODD, OPPOSITE, Q, W};
 use std::fmt::Write;
 
@@ -34,8 +34,10 @@ pub enum OperatorKind {
     Mrt,
 }
 
-/// The WGSL source of `stream_collide` for a population layout and an operator.
-pub fn stream_collide(layout: &PopulationLayout, op: OperatorKind) -> String {
+/// The WGSL source of `stream_collide` for a population layout and an operator, with thermal
+/// noise added after the collision when `thermal` (twin of `fluctuations::add_noise`; the
+/// uniform's `noise_kt` and `noise_key` set it).
+pub fn stream_collide(layout: &PopulationLayout, op: OperatorKind, thermal: bool) -> String {
     let s = layout.buffers as u32;
     let mut pull = String::new();
     for (i, c) in C.iter().enumerate() {
@@ -57,15 +59,27 @@ pub fn stream_collide(layout: &PopulationLayout, op: OperatorKind) -> String {
         )
         .expect("write to String");
     }
-    let collide = match op {
+    let mut collide = match op {
         OperatorKind::TwoRate => collide_two_rate(),
         OperatorKind::Ladd => collide_ladd(),
         OperatorKind::Mrt => collide_mrt(),
     };
+    let noise_functions = if thermal {
+        collide.push_str(&thermal_noise(op));
+        noise_functions()
+    } else {
+        String::new()
+    };
+    // With noise the stored values are the thermalised t_i, otherwise the collided h_i.
+    let stored = if thermal { "t" } else { "h" };
     let mut store = String::new();
     for i in 0..Q {
-        writeln!(store, "    {} = h{i};", access(layout, "dst", i, "cell"))
-            .expect("write to String");
+        writeln!(
+            store,
+            "    {} = {stored}{i};",
+            access(layout, "dst", i, "cell")
+        )
+        .expect("write to String");
     }
     fill(
         STREAM_COLLIDE,
@@ -73,6 +87,7 @@ pub fn stream_collide(layout: &PopulationLayout, op: OperatorKind) -> String {
             ("COMMON", common()),
             ("SRC_BINDINGS", bindings(layout, "src", 2, "read")),
             ("DST_BINDINGS", bindings(layout, "dst", 2 + s, "read_write")),
+            ("NOISE_FUNCTIONS", noise_functions),
             ("PULL", pull),
             ("COLLIDE", collide),
             ("STORE", store),
@@ -405,6 +420,143 @@ fn collide_two_rate() -> String {
         i += 2;
     }
     declare_outputs(s)
+}
+
+/// The hash and the unit draw of the thermal noise (twins of `fluctuations::hash32` and
+/// `fluctuations::unit_draw`).
+fn noise_functions() -> String {
+    format!(
+        "fn hash32(v: u32) -> u32 {{\n\
+         \x20   var x = v;\n\
+         \x20   x = x ^ (x >> 16u);\n\
+         \x20   x = x * 0x7feb352du;\n\
+         \x20   x = x ^ (x >> 15u);\n\
+         \x20   x = x * 0x846ca68bu;\n\
+         \x20   x = x ^ (x >> 16u);\n\
+         \x20   return x;\n\
+         }}\n\n\
+         // (2k + 1) / 2^24 - 1/2 with k the top 23 bits (exact in f32), times sqrt(12).\n\
+         fn unit_draw(r: u32) -> f32 {{\n\
+         \x20   return ((f32(r >> 9u) * 2.0 + 1.0) / 16777216.0 - 0.5) * {scale};\n\
+         }}\n",
+        scale = f32_lit(fluctuations::UNIFORM_SCALE)
+    )
+}
+
+/// `t0..t18`: the collided `h0..h18` with the thermal noise of the cell added (twin of
+/// `fluctuations::add_noise`), with the cell's pre-collision density deviation `drho`.
+fn thermal_noise(op: OperatorKind) -> String {
+    let sw = |i: usize| f32_lit(W[i].sqrt());
+    let mut s = String::from("    // Thermal noise (fluctuations.rs).\n");
+    writeln!(
+        s,
+        "    let noise_base = hash32(params.noise_key ^ hash32(cell));"
+    )
+    .expect("write");
+    for i in 0..Q {
+        writeln!(
+            s,
+            "    let z{i} = unit_draw(hash32(noise_base + {}u));",
+            (i as u32 + 1).wrapping_mul(fluctuations::DIRECTION_STRIDE)
+        )
+        .expect("write");
+    }
+    let weighted_sum = |coef: &dyn Fn(usize) -> f64| {
+        let terms: Vec<String> = (0..Q)
+            .filter(|&i| coef(i) != 0.0)
+            .map(|i| format!("{} * z{i}", f32_lit(W[i].sqrt() * coef(i))))
+            .collect();
+        terms.join(" + ")
+    };
+    writeln!(s, "    let s0 = {};", weighted_sum(&|_| 1.0)).expect("write");
+    for (a, name) in ["s1x", "s1y", "s1z"].iter().enumerate() {
+        writeln!(s, "    let {name} = {};", weighted_sum(&|i| C[i][a] as f64)).expect("write");
+    }
+    writeln!(
+        s,
+        "    let amp = sqrt(3.0 * (rho0 + drho) * params.noise_kt);"
+    )
+    .expect("write");
+    // 3 sqrt(w_i) c_i . s1, the momentum part of direction i.
+    let momentum = |i: usize| -> String {
+        let d = dot_c(i, ["s1x", "s1y", "s1z"]);
+        format!("3.0 * {} * {d}", sw(i))
+    };
+    match op {
+        OperatorKind::TwoRate => {
+            s.push_str(
+                "    let a_even = sqrt(max(params.omega_plus * (2.0 - params.omega_plus), 0.0));\n\
+                 \x20   let a_odd = sqrt(max(params.omega_minus * (2.0 - params.omega_minus), 0.0));\n",
+            );
+            writeln!(
+                s,
+                "    let t0 = h0 + amp * {w} * (a_even * (z0 - {w} * s0));",
+                w = sw(0)
+            )
+            .expect("write");
+            let mut i = 1;
+            while i < Q {
+                let o = OPPOSITE[i];
+                writeln!(
+                    s,
+                    "    let pe{i} = 0.5 * (z{i} + z{o}) - {w} * s0;\n\
+                     \x20   let po{i} = 0.5 * (z{i} - z{o}) - {m};\n\
+                     \x20   let t{i} = h{i} + amp * {w} * (a_even * pe{i} + a_odd * po{i});\n\
+                     \x20   let t{o} = h{o} + amp * {w} * (a_even * pe{i} - a_odd * po{i});",
+                    w = sw(i),
+                    m = momentum(i),
+                )
+                .expect("write");
+                i += 2;
+            }
+        }
+        OperatorKind::Ladd => {
+            s.push_str(
+                "    let a_shear = sqrt(max(-params.lambda_shear * (2.0 + params.lambda_shear), 0.0));\n\
+                 \x20   let a_bulk = sqrt(max(-params.lambda_bulk * (2.0 + params.lambda_bulk), 0.0));\n",
+            );
+            let pairs = [(0, 0), (1, 1), (2, 2), (0, 1), (1, 2), (0, 2)];
+            let hab = |i: usize, (a, b): (usize, usize)| {
+                (C[i][a] * C[i][b]) as f64 - if a == b { 1.0 / 3.0 } else { 0.0 }
+            };
+            for (k, p) in pairs.iter().enumerate() {
+                writeln!(s, "    let s2_{k} = {};", weighted_sum(&|i| hab(i, *p))).expect("write");
+            }
+            s.push_str("    let s2_trace = s2_0 + s2_1 + s2_2;\n");
+            for i in 0..Q {
+                let terms: Vec<String> = pairs
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, p)| hab(i, **p) != 0.0)
+                    .map(|(k, p)| {
+                        let m = if p.0 == p.1 { 1.0 } else { 2.0 };
+                        format!("{} * s2_{k}", f32_lit(m * hab(i, *p)))
+                    })
+                    .collect();
+                let c2 = (C[i][0] * C[i][0] + C[i][1] * C[i][1] + C[i][2] * C[i][2]) as f64;
+                writeln!(
+                    s,
+                    "    let stress{i} = {w} * 4.5 * ({h});\n\
+                     \x20   let trace{i} = {w} * {t} * s2_trace * 1.5;\n\
+                     \x20   let ghost{i} = z{i} - {w} * (s0 + {m}) - stress{i};\n\
+                     \x20   let t{i} = h{i} + amp * {w} * (ghost{i} + a_shear * (stress{i} - trace{i}) + a_bulk * trace{i});",
+                    w = sw(i),
+                    h = terms.join(" + "),
+                    t = f32_lit(c2 - 1.0),
+                    m = if i == 0 {
+                        "0.0".to_string()
+                    } else {
+                        format!("3.0 * {}", dot_c(i, ["s1x", "s1y", "s1z"]))
+                    },
+                )
+                .expect("write");
+            }
+        }
+        OperatorKind::Mrt => {
+            panic!("thermal noise is not defined for MRT (fluctuations.rs refuses it)")
+        }
+    }
+    s
 }
 
 /// `var h1..h18` declared before the pair blocks that assign them.

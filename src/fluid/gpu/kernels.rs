@@ -65,11 +65,6 @@ impl Kernels {
         layout: &PopulationLayout,
         relaxation: &Relaxation,
     ) -> Self {
-        let stream = module(
-            device,
-            "stream_collide",
-            codegen::stream_collide(layout, operator_kind(relaxation)),
-        );
         let links = module(
             device,
             "bounce_back_links",
@@ -82,7 +77,7 @@ impl Kernels {
         );
         let fields = module(device, "update_fields", codegen::update_fields(layout));
         Self {
-            stream_collide: pipeline(device, &stream, "stream_collide", grid),
+            stream_collide: Self::stream_collide(device, grid, layout, relaxation, false),
             bounce_back_links: pipeline(device, &links, "bounce_back_links", grid),
             reflect_moving_links: pipeline(device, &links, "reflect_moving_links", grid),
             scatter_moving_links: pipeline(device, &links, "scatter_moving_links", grid),
@@ -90,6 +85,24 @@ impl Kernels {
             apply_node_flags: pipeline(device, &nodes, "apply_node_flags", grid),
             update_fields: pipeline(device, &fields, "update_fields", grid),
         }
+    }
+}
+
+impl Kernels {
+    /// The stream-collide pipeline of an operator, with thermal noise when `thermal`.
+    pub fn stream_collide(
+        device: &wgpu::Device,
+        grid: &Grid,
+        layout: &PopulationLayout,
+        relaxation: &Relaxation,
+        thermal: bool,
+    ) -> wgpu::ComputePipeline {
+        let stream = module(
+            device,
+            "stream_collide",
+            codegen::stream_collide(layout, operator_kind(relaxation), thermal),
+        );
+        pipeline(device, &stream, "stream_collide", grid)
     }
 }
 

@@ -23,6 +23,7 @@ pub use buffers::{MemoryLimits, PopulationLayout};
 use super::boundary::{
     CheckedLinks, MovingLinkChecker, apply_node_changes, check_fixed_links, validate_node_changes,
 };
+use super::fluctuations::{Fluctuations, step_key};
 use super::{Fields, FluidError, FluidSetup, FluidSolver, Grid, Link, NodeChange, Relaxation};
 use crate::lattice::Q;
 use buffers::VALUE_BYTES;
@@ -81,6 +82,26 @@ pub struct GpuFluid {
     /// The moving links as last validated, kept to re-stage them when the buffers grow.
     moving_links: CheckedLinks,
     scratch: Vec<u32>,
+    /// Thermal fluctuations, when on (the stream-collide pipeline is then the thermal one).
+    fluctuations: Option<Fluctuations>,
+    /// The index of the next step in the run, which keys its thermal draws.
+    noise_step: u64,
+}
+
+/// The stream-collide bind groups: `[k]` reads lattice k and writes lattice 1 - k.
+fn stream_groups(
+    device: &wgpu::Device,
+    pipeline: &wgpu::ComputePipeline,
+    params_buffer: &wgpu::Buffer,
+    solid_buffer: &wgpu::Buffer,
+    lattices: &[Vec<wgpu::Buffer>; 2],
+) -> [wgpu::BindGroup; 2] {
+    [0, 1].map(|k| {
+        let mut b: Vec<&wgpu::Buffer> = vec![params_buffer, solid_buffer];
+        b.extend(lattices[k].iter());
+        b.extend(lattices[1 - k].iter());
+        bind_in_order(device, "stream_collide", pipeline, &b)
+    })
 }
 
 /// The moving boundary's buffers and the bind groups of its kernels (one per lattice where the
@@ -168,13 +189,13 @@ impl GpuFluid {
         gpu.queue
             .write_buffer(&solid_buffer, 0, bytemuck::cast_slice(&flags));
         let kernels = Kernels::new(device, &grid, &layout, &setup.relaxation);
-        let stream_group = |k: usize| {
-            let mut b: Vec<&wgpu::Buffer> = vec![&params_buffer, &solid_buffer];
-            b.extend(lattices[k].iter());
-            b.extend(lattices[1 - k].iter());
-            bind_in_order(device, "stream_collide", &kernels.stream_collide, &b)
-        };
-        let stream_groups = [stream_group(0), stream_group(1)];
+        let stream_groups = stream_groups(
+            device,
+            &kernels.stream_collide,
+            &params_buffer,
+            &solid_buffer,
+            &lattices,
+        );
         let links = LinkExchange::new(device, 1);
         let link_groups = Self::link_groups(
             device,
@@ -211,6 +232,8 @@ impl GpuFluid {
             checker: MovingLinkChecker::default(),
             moving_links: CheckedLinks::default(),
             scratch: Vec::new(),
+            fluctuations: None,
+            noise_step: 0,
         })
     }
 
@@ -356,6 +379,7 @@ impl GpuFluid {
     /// One coupled step in one submission: the staged boundary's copies, the node changes, the
     /// fixed and moving links, the stream-collide and the read-back copy of the moving forces.
     fn coupled_step(&mut self) -> Result<(), FluidError> {
+        self.advance_noise();
         let mut enc = self.gpu.device.create_command_encoder(&Default::default());
         let moving = self
             .moving
@@ -465,6 +489,31 @@ impl GpuFluid {
     /// Runs a sequence of kernels in one submission (wgpu orders the dispatches of a pass and puts
     /// the barriers between them).
     pub fn run_kernels(&mut self, kernels: &[Kernel]) -> Result<(), FluidError> {
+        if self.fluctuations.is_none() {
+            return self.submit_kernels(kernels);
+        }
+        // Every step's draws have their own key in the uniform, which a write reaches only
+        // between submissions: one submission per stream-collide.
+        for part in kernels.split_inclusive(|k| *k == Kernel::StreamCollide) {
+            if part.contains(&Kernel::StreamCollide) {
+                self.advance_noise();
+            }
+            self.submit_kernels(part)?;
+        }
+        Ok(())
+    }
+
+    /// With fluctuations, writes the key of the next step's thermal draws to the uniform (before
+    /// the submission of that step) and counts the step.
+    fn advance_noise(&mut self) {
+        if let Some(f) = self.fluctuations {
+            self.params.noise_key = step_key(f.seed, self.noise_step);
+            self.write_params();
+            self.noise_step += 1;
+        }
+    }
+
+    fn submit_kernels(&mut self, kernels: &[Kernel]) -> Result<(), FluidError> {
         let mut enc = self.gpu.device.create_command_encoder(&Default::default());
         {
             let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
@@ -682,6 +731,39 @@ impl FluidSolver for GpuFluid {
         } else {
             self.steps(1)
         }
+    }
+
+    fn set_fluctuations(
+        &mut self,
+        fluctuations: Option<Fluctuations>,
+        next_step: u64,
+    ) -> Result<(), FluidError> {
+        if let Some(f) = &fluctuations {
+            f.check(self.rho0, &self.relaxation)
+                .map_err(FluidError::Fluctuations)?;
+        }
+        if fluctuations.is_some() != self.fluctuations.is_some() {
+            let device = &self.gpu.device;
+            self.kernels.stream_collide = Kernels::stream_collide(
+                device,
+                &self.grid,
+                &self.layout,
+                &self.relaxation,
+                fluctuations.is_some(),
+            );
+            self.stream_groups = stream_groups(
+                device,
+                &self.kernels.stream_collide,
+                &self.params_buffer,
+                &self.solid_buffer,
+                &self.lattices,
+            );
+        }
+        self.fluctuations = fluctuations;
+        self.params.noise_kt = fluctuations.map_or(0.0, |f| f.kt as f32);
+        self.write_params();
+        self.noise_step = next_step;
+        self.gpu.check()
     }
 
     fn link_forces(&mut self, out: &mut Vec<[f64; 3]>) -> Result<(), FluidError> {

@@ -19,8 +19,10 @@ pub struct FluidParams {
     pub link_count: u32,
     pub lambda_shear: f32,
     pub lambda_bulk: f32,
-    pub pad0: u32,
-    pub pad1: u32,
+    /// k_B T of the thermal noise (0 without fluctuations).
+    pub noise_kt: f32,
+    /// The key of the current step's thermal draws (`fluctuations::step_key`).
+    pub noise_key: u32,
     /// Body force density (x, y, z, unused).
     pub force: [f32; 4],
     /// MRT rates (`MrtRates`, with s_nu = 1/tau); zero for the other operators.
@@ -38,6 +40,7 @@ const _: () = assert!(std::mem::size_of::<FluidParams>() == 96);
 const _: () = assert!(std::mem::offset_of!(FluidParams, rho0) == 16);
 const _: () = assert!(std::mem::offset_of!(FluidParams, link_count) == 28);
 const _: () = assert!(std::mem::offset_of!(FluidParams, lambda_shear) == 32);
+const _: () = assert!(std::mem::offset_of!(FluidParams, noise_kt) == 40);
 const _: () = assert!(std::mem::offset_of!(FluidParams, force) == 48);
 const _: () = assert!(std::mem::offset_of!(FluidParams, mrt_s_nu) == 64);
 const _: () = assert!(std::mem::offset_of!(FluidParams, mrt_s_m) == 84);
@@ -76,8 +79,8 @@ impl FluidParams {
             link_count,
             lambda_shear: lambda_shear as f32,
             lambda_bulk: lambda_bulk as f32,
-            pad0: 0,
-            pad1: 0,
+            noise_kt: 0.0,
+            noise_key: 0,
             force: [force[0] as f32, force[1] as f32, force[2] as f32, 0.0],
             mrt_s_nu: s_nu as f32,
             mrt_s_e: mrt.s_e as f32,
