@@ -18,6 +18,16 @@
 //! nodes. The inside of the shell is fluid (see [`ShellParticle::fluid_boundary`]): with the
 //! shell's own density times its volume and fluid of the same density filling it, the particle
 //! weighs, and once its inside moves with it turns, like a solid sphere of that density.
+//!
+//! Weight and buoyancy (a scene's `[gravity]`). The fluid is given no weight, so no hydrostatic
+//! pressure gradient carries the buoyancy: it goes onto the shell instead. The particle is the
+//! shell, of mass rho_s V_s, and the fluid of volume V_in inside it, which moves with it; it
+//! weighs (rho_s V_s + rho_0 V_in) g and displaces fluid of weight rho_0 (V_s + V_in) g, so the
+//! net force on it is (rho_s - rho_0) V_s g: the weight and buoyancy of the inside cancel. Each
+//! of the 2n nodes, of mass m = rho_s V_s / 2n, takes m (1 - rho_0 / rho_s) g
+//! (`crate::sim::solids`). A shell of density rho_s therefore settles like a solid sphere of
+//! density rho_0 + (rho_s - rho_0) V_s / V, V = 4 pi R^3 / 3, not like one of density rho_s; its
+//! inertia is not that sphere's, which changes the transient, not the terminal velocity.
 
 use std::collections::HashMap;
 
@@ -142,17 +152,9 @@ pub fn build_shell(spec: &ShellSpec, center: DVec3) -> Result<ShellParticle, Sol
     }
     let (unit, triangles) = geodesic_sphere(spec.subdivisions);
     let edges = edges_of(&triangles);
-    let unit_edge = edges
-        .iter()
-        .map(|&(a, b)| (unit[a as usize] - unit[b as usize]).length())
-        .sum::<f64>()
-        / edges.len() as f64;
-    // The gap equal to the mean edge length at the mid-surface radius R - h/2, the a = h of the
-    // modulus estimate: h = a_unit (R - h/2). For R = 10 and 642 nodes this is the thesis's 1.4;
-    // smaller shells keep that thickness (see COUPLED_SHELL_THICKNESS).
-    let h = spec.thickness.unwrap_or(
-        (unit_edge * spec.radius / (1.0 + unit_edge / 2.0)).max(COUPLED_SHELL_THICKNESS),
-    );
+    let h = spec
+        .thickness
+        .unwrap_or_else(|| default_thickness(spec.radius, mean_edge(&unit, &edges)));
     if !(h.is_finite() && h > 0.0 && h < spec.radius) {
         return Err(invalid(format!(
             "thickness = {h} must be positive and below the radius"
@@ -160,9 +162,7 @@ pub fn build_shell(spec: &ShellSpec, center: DVec3) -> Result<ShellParticle, Sol
     }
     let n = unit.len();
     let k = shell_spring_constant(spec.shell_modulus, h);
-    let volume =
-        4.0 / 3.0 * std::f64::consts::PI * (spec.radius.powi(3) - (spec.radius - h).powi(3));
-    let mass = spec.density * volume / (2 * n) as f64;
+    let mass = spec.density * shell_volume(spec.radius, h) / (2 * n) as f64;
     let mut network = SpringNetwork::new();
     for r in [spec.radius, spec.radius - h] {
         for u in &unit {
@@ -196,6 +196,39 @@ pub fn build_shell(spec: &ShellSpec, center: DVec3) -> Result<ShellParticle, Sol
         thickness: h,
         spring_constant: k,
     })
+}
+
+/// The mean edge length of a mesh with vertices `unit` and edges `edges`.
+fn mean_edge(unit: &[DVec3], edges: &[(u32, u32)]) -> f64 {
+    edges
+        .iter()
+        .map(|&(a, b)| (unit[a as usize] - unit[b as usize]).length())
+        .sum::<f64>()
+        / edges.len() as f64
+}
+
+/// The gap a shell of outer radius `radius` takes when its spec gives none: the mean edge length
+/// at the mid-surface radius R - h/2, the a = h of the modulus estimate, h = a_unit (R - h/2) with
+/// `unit_edge` = a_unit the mean edge of the unit geodesic sphere. For R = 10 and 642 nodes this
+/// is the thesis's 1.4; smaller shells keep that thickness (see COUPLED_SHELL_THICKNESS).
+fn default_thickness(radius: f64, unit_edge: f64) -> f64 {
+    (unit_edge * radius / (1.0 + unit_edge / 2.0)).max(COUPLED_SHELL_THICKNESS)
+}
+
+/// The gap between the two spheres of the shell `spec` describes: its `thickness`, or the
+/// default the builder takes. Builds the unit geodesic sphere of the spec's level to measure its
+/// edges (at most 40962 vertices); the spec is not otherwise checked.
+pub fn shell_thickness(spec: &ShellSpec) -> f64 {
+    spec.thickness.unwrap_or_else(|| {
+        let (unit, triangles) = geodesic_sphere(spec.subdivisions.min(6));
+        default_thickness(spec.radius, mean_edge(&unit, &edges_of(&triangles)))
+    })
+}
+
+/// The volume of solid between the two spheres of a shell of outer radius `radius` and gap
+/// `thickness`: the volume its mass is the density times.
+pub fn shell_volume(radius: f64, thickness: f64) -> f64 {
+    4.0 / 3.0 * std::f64::consts::PI * (radius.powi(3) - (radius - thickness).powi(3))
 }
 
 /// Unit-sphere vertices and outward triangles of an icosahedron subdivided `levels` times, each
