@@ -291,6 +291,14 @@ fn check(scene: Option<PathBuf>) -> Result<()> {
             );
         }
         println!("particles  {}", b.particles.len());
+        if let Some(g) = &b.gravity {
+            let free = b
+                .particles
+                .iter()
+                .filter(|p| p.motion == ciliasim::scene::bodies::ParticleMotion::Free)
+                .count();
+            println!("gravity    {}", g.describe(free));
+        }
         println!(
             "coupling   {}",
             if b.coupled {

@@ -37,6 +37,8 @@ pub struct BodiesPlan {
     pub record_every: u64,
     /// Every n-th node position is recorded; 0 for none.
     pub node_stride: usize,
+    /// Gravity on the free particles, when the scene has a `[gravity]`.
+    pub gravity: Option<super::gravity::GravityPlan>,
 }
 
 /// How a particle moves.
@@ -430,6 +432,8 @@ pub(super) fn plan_bodies(
             coupled: s.solid.coupled.unwrap_or(true),
             record_every: every,
             node_stride,
+            // Checked by the planner once the bodies are known (`gravity.rs`).
+            gravity: None,
         },
         memory,
     )))

@@ -8,6 +8,7 @@ pub mod bodies;
 mod cilia;
 mod fluid;
 mod geometry;
+pub mod gravity;
 pub mod limits;
 pub mod measure;
 pub mod plan;
@@ -49,6 +50,9 @@ pub struct Scene {
     /// The repulsive Morse contact between particles, cilia and walls (thesis defaults).
     #[serde(default)]
     pub contact: Option<crate::solid::MorseContact>,
+    /// A uniform gravity on the free particles, less the buoyancy of the fluid (off when absent).
+    #[serde(default)]
+    pub gravity: Option<GravityConfig>,
     /// Integration of the solids.
     #[serde(default)]
     pub solid: SolidConfig,
@@ -292,6 +296,15 @@ pub struct ParticleConfig {
     pub motion: Option<String>,
     /// The velocity of a `"prescribed"` particle, lattice units.
     pub velocity: Option<[f64; 3]>,
+}
+
+/// `[gravity]`: the acceleration of gravity, acting on the free particles as their weight less
+/// the buoyancy of the fluid they displace (see [`gravity`]). Absent: no gravity.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GravityConfig {
+    /// The acceleration [gx, gy, gz], lattice units (cells per step squared); no default.
+    pub g: [f64; 3],
 }
 
 /// `[solid]`: integration of the lattice-spring bodies.

@@ -377,7 +377,7 @@ impl Plan {
         let memory = lattice.with_links(super::geometry::link_estimate(&layout, &shapes));
         check_memory(&check, "domain.size", &memory, "reduce domain.size")?;
 
-        let (bodies, memory) = match super::bodies::plan_bodies(
+        let (mut bodies, memory) = match super::bodies::plan_bodies(
             src,
             &check,
             size,
@@ -412,6 +412,21 @@ impl Plan {
                      hold; it may oscillate and stop as unstable",
                     p.spec.density
                 ));
+            }
+        }
+        if let Some(g) = &s.gravity {
+            let gravity = super::gravity::plan_gravity(
+                &check,
+                g.g,
+                bodies.as_ref(),
+                periodic,
+                f.rho0,
+                collision.viscosity(),
+                max_speed,
+                &mut warnings,
+            )?;
+            if let Some(b) = &mut bodies {
+                b.gravity = Some(gravity);
             }
         }
         if meshes_every > 0 && bodies.is_none() {
