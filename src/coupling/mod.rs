@@ -243,6 +243,12 @@ impl Coupling {
         self.stats
     }
 
+    /// The cells the bodies cover now (after the last update or restore): solid for the fluid
+    /// step that follows, besides the fixed solids.
+    pub fn covered_cells(&self) -> usize {
+        self.cover.list.len()
+    }
+
     /// How many times a body's candidate segments were searched for since the start: once per
     /// body at the first update, then whenever it moved farther than the margin.
     pub fn candidate_searches(&self) -> u64 {

@@ -20,6 +20,7 @@ pub struct CallCounts {
     pub set_links: AtomicU64,
     pub moving_boundaries: AtomicU64,
     pub moving_exchanges: AtomicU64,
+    pub body_forces: AtomicU64,
 }
 
 /// The counts at one moment.
@@ -34,6 +35,7 @@ pub struct CountSnapshot {
     pub set_links: u64,
     pub moving_boundaries: u64,
     pub moving_exchanges: u64,
+    pub body_forces: u64,
 }
 
 impl CallCounts {
@@ -49,6 +51,7 @@ impl CallCounts {
             set_links: r(&self.set_links),
             moving_boundaries: r(&self.moving_boundaries),
             moving_exchanges: r(&self.moving_exchanges),
+            body_forces: r(&self.body_forces),
         }
     }
 }
@@ -114,6 +117,7 @@ impl FluidSolver for CountingFluid {
         self.inner.moving_exchange(forces, nodes)
     }
     fn set_body_force(&mut self, force: [f64; 3]) {
+        bump(&self.counts.body_forces);
         self.inner.set_body_force(force)
     }
     fn step(&mut self) -> Result<(), FluidError> {

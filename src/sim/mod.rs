@@ -6,7 +6,10 @@
 //! diagnostics and stability-check cadence the scene asks for. A scene with coupled bodies runs,
 //! per step: the coupling (surfaces at time t to node changes and links, handed to the backend),
 //! the fluid step, the force read-back and its spreading onto the nodes, then the solid substeps
-//! that take the bodies to t + 1 under those forces. This module owns no numerics of its own: the
+//! that take the bodies to t + 1 under those forces. With gravity, the free particles take their
+//! excess weight within the substeps, and along the periodic axes of g the fluid takes the
+//! opposite force, spread over its cells of that step, so that the periodic frame gains no
+//! momentum (`crate::scene::gravity`). This module owns no numerics of its own: the
 //! fluid is a [`FluidSolver`], the bodies a [`solids::SolidStage`], the moving boundary a
 //! [`Coupling`]; output is the caller's.
 
@@ -27,6 +30,10 @@ pub enum Stage {
     /// Node changes and links of the moving surfaces at the start of the step, handed to the
     /// fluid backend (only with coupled bodies).
     Coupling,
+    /// Giving the free particles' excess weight back to the fluid along the periodic axes of g, as
+    /// a uniform body force over the fluid cells of the step (only with gravity along a periodic
+    /// axis); added to the scene's body force.
+    GravityBalance,
     /// Updating a time-dependent body force before each fluid step.
     OscillatingForce,
     /// Node changes, interpolated bounce-back on the fixed and moving links, and the fused
@@ -38,6 +45,9 @@ pub enum Stage {
     /// Velocity-Verlet substeps of the lattice-spring bodies, with the tip actuation and the
     /// fluid forces.
     Solids,
+    /// The excess weight (weight less buoyancy) of the free particles, within the solid substeps
+    /// (only with gravity).
+    Gravity,
     /// The Morse contact search between particles, cilia and walls, within the solid substeps.
     Contact,
     /// Reading fields back for diagnostics and the stability guard (at the scene's cadence).
@@ -166,6 +176,19 @@ struct CouplingStage {
     charge_changes: bool,
 }
 
+/// The particles' excess weight given back to the fluid along the periodic axes of g.
+struct GravityBalance {
+    /// The total force on the fluid: minus the excess weight, along the balanced axes only.
+    total: [f64; 3],
+    /// Fluid cells without the bodies: the cells not fixed solid.
+    fixed_fluid_cells: usize,
+    /// The fluid cells the body force was last spread over (0 before the first step): the fixed
+    /// fluid cells less those the bodies cover.
+    cells: usize,
+    /// `total` over `cells`: the body force density the balance adds.
+    per_cell: [f64; 3],
+}
+
 /// The force of every moving link and the momentum and mass of every node change of one step.
 pub type MovingExchange<'a> = (&'a [[f64; 3]], &'a [[f64; 4]]);
 
@@ -175,6 +198,8 @@ pub struct Simulation {
     fluid: Box<dyn FluidSolver>,
     solids: Option<solids::SolidStage>,
     coupling: Option<CouplingStage>,
+    /// Present when gravity acts along a periodic axis.
+    balance: Option<GravityBalance>,
     /// The stages of one step, in order, as built from the scene.
     stages: Vec<Stage>,
     step: u64,
@@ -258,9 +283,23 @@ impl Simulation {
             None => None,
         };
         let coupled = plan.bodies.as_ref().is_some_and(|b| b.coupled);
+        let gravity = plan.bodies.as_ref().and_then(|b| b.gravity);
+        let mut balance = None;
         let coupling = match &solids {
             Some(s) if coupled => {
                 let walls = build_static_walls(&plan.layout, &plan.shapes);
+                if let Some(g) = gravity.filter(|g| g.is_balanced()) {
+                    let weight = s.excess_weight();
+                    balance =
+                        Some(GravityBalance {
+                            total: std::array::from_fn(|a| {
+                                if g.balanced[a] { -weight[a] } else { 0.0 }
+                            }),
+                            fixed_fluid_cells: walls.solid.iter().filter(|s| !**s).count(),
+                            cells: 0,
+                            per_cell: [0.0; 3],
+                        });
+                }
                 Some(CouplingStage {
                     coupling: Coupling::new(&plan.layout, &walls, s.body_names(), plan.max_speed),
                     link_forces: Vec::new(),
@@ -274,6 +313,10 @@ impl Simulation {
         if coupling.is_some() {
             stages.push(Stage::Coupling);
         }
+        // After the coupling: the cells the bodies cover in this step are known.
+        if balance.is_some() {
+            stages.push(Stage::GravityBalance);
+        }
         if plan.body_force_omega != 0.0 {
             stages.push(Stage::OscillatingForce);
         }
@@ -283,6 +326,9 @@ impl Simulation {
         }
         if let Some(s) = &solids {
             stages.push(Stage::Solids);
+            if gravity.is_some() {
+                stages.push(Stage::Gravity);
+            }
             if s.has_contact() {
                 stages.push(Stage::Contact);
             }
@@ -292,6 +338,7 @@ impl Simulation {
             fluid,
             solids,
             coupling,
+            balance,
             stages,
             step: 0,
             times: StageTimes::default(),
@@ -385,6 +432,10 @@ impl Simulation {
         }
         self.fluid.set_populations(&ck.populations)?;
         self.step = ck.step;
+        if let Some(b) = &mut self.balance {
+            // Set again at the next step, for the cells the restored bodies cover.
+            b.cells = 0;
+        }
         if let Some(solids) = &mut self.solids {
             solids.restore(ck.step as f64, |name| ck.arrays.get(name).cloned())?;
         }
@@ -467,10 +518,26 @@ impl Simulation {
                         .set_moving_boundary(c.coupling.changes(), c.coupling.links())?;
                     self.times.upload += mid.elapsed();
                 }
+                Stage::GravityBalance => {
+                    let (Some(b), Some(c)) = (&mut self.balance, &self.coupling) else {
+                        unreachable!("the balance is built with coupled bodies");
+                    };
+                    // Spread over exactly the cells the fluid step forces, so that the fluid
+                    // takes the whole weight back; the count changes only when a cell is covered
+                    // or uncovered.
+                    let cells = b
+                        .fixed_fluid_cells
+                        .saturating_sub(c.coupling.covered_cells());
+                    if cells != b.cells {
+                        b.cells = cells;
+                        b.per_cell = b.total.map(|f| f / cells.max(1) as f64);
+                        if self.plan.body_force_omega == 0.0 {
+                            self.fluid.set_body_force(self.fluid_body_force(t));
+                        }
+                    }
+                }
                 Stage::OscillatingForce => {
-                    // The force of step n acts between t = n and n + 1; Guo's scheme evaluates it
-                    // at mid-step.
-                    self.fluid.set_body_force(self.plan.body_force_at(t + 0.5));
+                    self.fluid.set_body_force(self.fluid_body_force(t));
                 }
                 Stage::Fluid => {
                     self.fluid.step()?;
@@ -501,13 +568,29 @@ impl Simulation {
                     solids.advance(t)?;
                     self.times.solids += start.elapsed();
                 }
-                // Contact runs inside the solid substeps; read-backs are the caller's.
-                Stage::Contact | Stage::Diagnostics | Stage::Snapshots => {}
+                // Weight and contact act inside the solid substeps; read-backs are the caller's.
+                Stage::Gravity | Stage::Contact | Stage::Diagnostics | Stage::Snapshots => {}
             }
         }
         self.step += 1;
         self.times.steps += 1;
         Ok(())
+    }
+
+    /// The body force density on the fluid in the step from t to t + 1: the scene's (steady, or
+    /// F cos(omega t) at mid-step, where Guo's scheme evaluates it) plus the gravity balance.
+    fn fluid_body_force(&self, t: f64) -> [f64; 3] {
+        let f = self.plan.body_force_at(t + 0.5);
+        match &self.balance {
+            Some(b) => std::array::from_fn(|a| f[a] + b.per_cell[a]),
+            None => f,
+        }
+    }
+
+    /// The body force density the gravity balance adds to the fluid in the step being taken
+    /// (zero without gravity along a periodic axis).
+    pub fn gravity_balance(&self) -> [f64; 3] {
+        self.balance.as_ref().map_or([0.0; 3], |b| b.per_cell)
     }
 
     /// What the run loop reads back after the step just taken, by the scene's cadences: the one

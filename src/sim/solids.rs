@@ -1,6 +1,11 @@
 //! The solid stage of the stepper: the cilia and particles of a scene, advanced by velocity
-//! Verlet substeps within each fluid step, with tip actuation, the fluid's forces and (only when
-//! the scene has particles and something for them to touch) the Morse contact search.
+//! Verlet substeps within each fluid step, with tip actuation, the fluid's forces, the excess
+//! weight of the free particles (only when the scene has gravity) and (only when the scene has
+//! particles and something for them to touch) the Morse contact search.
+//!
+//! The excess weight m (1 - rho_0 / rho_s) g of a node (`crate::scene::gravity`) is the value the
+//! particle's external-force buffer is reset to before each substep's contact forces, so that a
+//! scene without gravity resets it to zero exactly as before and pays nothing.
 //!
 //! The fluid force of a step arrives per node from the coupling ([`SolidStage::fluid_forces_mut`])
 //! and is held through every substep of that step. The stage owns its bodies and force buffers;
@@ -22,8 +27,8 @@ pub struct ParticleState {
     pub velocity: DVec3,
     /// Angular velocity of the shell's nodes about their centre of mass (I^-1 L).
     pub angular_velocity: DVec3,
-    /// Total external force on the shell in the last substep: contact plus the fluid on both of
-    /// its surfaces.
+    /// Total external force on the shell in the last substep: contact, excess weight and the fluid
+    /// on both of its surfaces.
     pub force: DVec3,
     /// The force of the surrounding fluid on the particle (on its outer surface), in the last
     /// fluid step: the hydrodynamic force on the particle with the fluid it encloses.
@@ -47,6 +52,9 @@ pub struct SolidStage {
     substeps: SubstepPlan,
     cilium_forces: Vec<Vec<DVec3>>,
     particle_forces: Vec<Vec<DVec3>>,
+    /// The excess weight of one node of each particle, which every node of it takes (the nodes
+    /// share the mass equally): zero without gravity and for fixed or prescribed particles.
+    node_weights: Vec<DVec3>,
     /// The fluid's force on every node of every body (cilia first, then particles) for the step
     /// being taken.
     fluid_forces: Vec<Vec<DVec3>>,
@@ -102,6 +110,16 @@ impl SolidStage {
             .iter()
             .map(|p| vec![DVec3::ZERO; p.network.node_count()])
             .collect();
+        let node_weights = particles
+            .iter()
+            .zip(&plan.particles)
+            .map(|(shell, p)| match &plan.gravity {
+                Some(g) if p.motion == ParticleMotion::Free => {
+                    DVec3::from_array(g.node_force(shell.network.masses()[0], p.spec.density))
+                }
+                _ => DVec3::ZERO,
+            })
+            .collect();
         let fluid_forces = cilium_forces
             .iter()
             .chain(&particle_forces)
@@ -117,6 +135,7 @@ impl SolidStage {
             substeps,
             cilium_forces,
             particle_forces,
+            node_weights,
             fluid_forces,
             node_stride: plan.node_stride,
             actuation_work: Vec::new(),
@@ -160,14 +179,24 @@ impl SolidStage {
         &mut self.particles
     }
 
-    /// Actuation at time t and contact at the current positions, into the force buffers.
+    /// The total excess weight of the particles (weight less buoyancy), what the nodes receive
+    /// per unit time; zero without gravity.
+    pub fn excess_weight(&self) -> DVec3 {
+        self.node_weights
+            .iter()
+            .zip(&self.particle_forces)
+            .map(|(w, f)| *w * f.len() as f64)
+            .sum()
+    }
+
+    /// Actuation at time t, the excess weight and contact at the current positions, into the
+    /// force buffers.
     fn external_forces(&mut self, t: f64) -> Result<(), SolidError> {
-        for f in self
-            .cilium_forces
-            .iter_mut()
-            .chain(self.particle_forces.iter_mut())
-        {
+        for f in self.cilium_forces.iter_mut() {
             f.iter_mut().for_each(|v| *v = DVec3::ZERO);
+        }
+        for (f, w) in self.particle_forces.iter_mut().zip(&self.node_weights) {
+            f.iter_mut().for_each(|v| *v = *w);
         }
         if let Some(a) = &self.actuation {
             for (c, f) in self.cilia.iter().zip(self.cilium_forces.iter_mut()) {
