@@ -205,3 +205,50 @@ fn an_mrt_rate_outside_zero_two_names_the_key_and_the_range() {
     };
     assert_eq!((rates.s_q, rates.s_pi, rates.s_e), (1.1, 1.9, 1.19));
 }
+
+#[test]
+fn gravity_without_a_free_particle_is_refused_with_what_it_acts_on() {
+    let m = message(&format!("{GOOD}\n[gravity]\ng = [0.0, -1e-5, 0.0]\n"));
+    assert!(m.contains("bad.toml") && m.contains("`gravity`"), "{m}");
+    assert!(
+        m.contains("free [[particle]]"),
+        "should say what it needs: {m}"
+    );
+}
+
+/// The weight goes back to the fluid along the periodic axes of g only; along a walled one the
+/// walls carry it. The cilia, denser than the fluid, are not weighed, and the scene says so.
+#[test]
+fn gravity_is_balanced_along_its_periodic_axes_only_and_unweighed_cilia_are_warned() {
+    let text = r#"
+[domain]
+size = [24, 28, 24]
+[cilia]
+pattern = { count = [1, 1], spacing = 12.0, origin = [6.0, 0.0, 6.0] }
+length = 12.0
+density = 1.5
+[[particle]]
+center = [12.0, 18.0, 12.0]
+radius = 4.0
+density = 2.0
+[gravity]
+g = [1e-5, -1e-5, 0.0]
+"#;
+    let p = plan(text).expect("a heavy particle beside cilia can be weighed");
+    let g = p
+        .bodies
+        .as_ref()
+        .and_then(|b| b.gravity)
+        .expect("the plan has gravity");
+    assert_eq!(g.balanced, [true, false, false]);
+    assert!(
+        p.warnings
+            .iter()
+            .any(|w| w.contains("cilia") && w.contains("not weighed")),
+        "{:?}",
+        p.warnings
+    );
+    let without = plan(&text.replace("[gravity]\ng = [1e-5, -1e-5, 0.0]\n", ""))
+        .expect("the same scene without gravity");
+    assert!(without.bodies.expect("bodies").gravity.is_none());
+}

@@ -442,6 +442,48 @@ const CASES: &[(&str, &str, &str)] = &[
         "`solid.substeps`",
     ),
     ("[run]", "[solid]\nsubsteps = 1\n[run]", "`solid.substeps`"),
+    // Gravity: its value, and what it needs to act on.
+    ("[run]", "[gravity]\n[run]", "`gravity`"),
+    (
+        "[run]",
+        "[gravity]\ng = [nan, 0.0, 0.0]\n[run]",
+        "`gravity.g`",
+    ),
+    (
+        "[run]",
+        "[gravity]\ng = [0.0, -inf, 0.0]\n[run]",
+        "`gravity.g`",
+    ),
+    (
+        "[run]",
+        "[gravity]\ng = [1e300, 0.0, 0.0]\n[run]",
+        "`gravity.g`",
+    ),
+    (
+        "[run]",
+        "[gravity]\ng = [0.0, 0.0, 0.0]\n[run]",
+        "`gravity.g`",
+    ),
+    (
+        "[run]",
+        "[gravity]\ng = [0.0, -1.0, 0.0]\n[run]",
+        "`gravity.g`",
+    ),
+    (
+        "density = 1.0\nsubdivisions = 2",
+        "density = 3.0\nsubdivisions = 2\n[gravity]\ng = [0.0, -0.05, 0.0]",
+        "`gravity.g`",
+    ),
+    (
+        "subdivisions = 2\n[contact]",
+        "subdivisions = 2\nmotion = \"fixed\"\n[gravity]\ng = [0.0, -1e-5, 0.0]\n[contact]",
+        "`gravity`",
+    ),
+    (
+        "[run]",
+        "[solid]\ncoupled = false\n[gravity]\ng = [0.0, -1e-5, 0.0]\n[run]",
+        "`gravity`",
+    ),
     // Names and files.
     ("name = \"hostile\"", "name = \"../../x/y\"", "`name`"),
     ("file = \"hostile.h5\"", "file = \"\"", "`output.file`"),

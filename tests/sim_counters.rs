@@ -141,6 +141,52 @@ fn a_particle_exchanges_with_the_fluid_once_a_step_and_searches_contacts_only_wi
     assert_eq!(solids.contact_searches(), 1 + (steps - 1) * substeps);
 }
 
+/// Without gravity a steady scene never touches the fluid's body force after it opens, and its
+/// particles feel no weight; with gravity in a periodic box the force is set before the first
+/// step and again only when the covered cells, which it is spread over, change in number; with
+/// an oscillating force as well, once a step, by the oscillating stage alone.
+#[test]
+fn gravity_sets_the_fluid_force_only_when_its_cells_change_and_costs_nothing_when_off() {
+    let steps = 100;
+    let (mut sim, counts) = simulation(&particle_scene(true, steps), BackendChoice::Cpu);
+    run_until_last(&mut sim);
+    assert_eq!(counts.snapshot().body_forces, 0);
+    assert_eq!(sim.gravity_balance(), [0.0; 3]);
+    let solids = sim.solids().expect("a particle");
+    assert_eq!(solids.excess_weight(), glam::DVec3::ZERO);
+
+    let heavy = particle_scene(true, steps).replace(
+        "radius = 3.0",
+        "radius = 3.0\ndensity = 2.0\n[gravity]\ng = [0.0, -1e-3, 0.0]",
+    );
+    let (mut sim, counts) = simulation(&heavy, BackendChoice::Cpu);
+    let mut changes = 0;
+    let mut covered = None;
+    while sim.step_count() + 1 < steps {
+        sim.step().expect("the scene steps");
+        let now = sim.coupling().expect("coupled").covered_cells();
+        if covered != Some(now) {
+            changes += 1;
+        }
+        covered = Some(now);
+    }
+    assert!(
+        sim.gravity_balance()[1] > 0.0,
+        "{:?}",
+        sim.gravity_balance()
+    );
+    assert!(changes > 1, "the settling particle should cover new cells");
+    assert_eq!(counts.snapshot().body_forces, changes);
+
+    let oscillating = heavy.replace(
+        "body_force = [1e-6, 0.0, 0.0]",
+        "body_force = [1e-6, 0.0, 0.0]\nbody_force_omega = 0.05",
+    );
+    let (mut sim, counts) = simulation(&oscillating, BackendChoice::Cpu);
+    run_until_last(&mut sim);
+    assert_eq!(counts.snapshot().body_forces, steps - 1);
+}
+
 #[test]
 fn cilia_without_a_particle_run_no_contact_search() {
     let mut text: toml::Value =

@@ -48,6 +48,67 @@ fn an_oscillating_force_and_snapshots_add_their_stages() {
     );
 }
 
+fn particle(periodic: &str, extra: &str) -> String {
+    format!(
+        r#"
+[domain]
+size = [16, 16, 16]
+periodic = {periodic}
+[fluid]
+tau = 1.0
+{extra}
+[[particle]]
+center = [8.2, 7.9, 8.1]
+radius = 4.0
+density = 2.0
+[output]
+every = 0
+"#
+    )
+}
+
+#[test]
+fn gravity_adds_its_stages_only_when_the_scene_has_it() {
+    let all = r#"["x", "y", "z"]"#;
+    let base = [
+        Stage::Coupling,
+        Stage::Fluid,
+        Stage::ForceSpreading,
+        Stage::Solids,
+        Stage::Diagnostics,
+    ];
+    assert_eq!(simulation(&particle(all, "")).stages(), base.to_vec());
+
+    // Along a walled axis the walls carry the weight: nothing is given back to the fluid.
+    let gravity = "[gravity]\ng = [0.0, -1e-5, 0.0]";
+    let walled = simulation(&format!("{}\n{gravity}", particle(r#"["x", "z"]"#, ""))).stages();
+    assert!(walled.contains(&Stage::Gravity), "{walled:?}");
+    assert!(!walled.contains(&Stage::GravityBalance), "{walled:?}");
+
+    // Fully periodic: the balance runs after the coupling (which knows the covered cells) and
+    // before the oscillating force, which then sets the sum of the two.
+    let text = format!(
+        "{}\n{gravity}",
+        particle(
+            all,
+            "body_force = [1e-6, 0.0, 0.0]\nbody_force_omega = 0.01"
+        )
+    );
+    assert_eq!(
+        simulation(&text).stages(),
+        vec![
+            Stage::Coupling,
+            Stage::GravityBalance,
+            Stage::OscillatingForce,
+            Stage::Fluid,
+            Stage::ForceSpreading,
+            Stage::Solids,
+            Stage::Gravity,
+            Stage::Diagnostics,
+        ]
+    );
+}
+
 /// The embedded default scene is a small experiment D: coupled cilia and a free particle, with
 /// contact. At t = 0 the tip force a cos(omega t) is at its positive maximum along x, and the
 /// cilia start straight and at rest, so in the first steps every tip moves toward +x.

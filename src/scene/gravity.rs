@@ -67,16 +67,16 @@ impl GravityPlan {
             .map(|(a, _)| *a)
             .collect();
         let balance = if axes.is_empty() {
-            "carried by the walls".to_string()
+            "the walls carry it".to_string()
         } else {
             format!(
-                "given back to the fluid as a uniform body force along the periodic {}",
+                "along the periodic {} it is given back to the fluid as a uniform body force",
                 axes.join(", ")
             )
         };
         format!(
-            "g = {:?} on {free_particles} free particle(s) as weight less buoyancy, \
-             (rho_s - rho_0) V_shell g each; their total {balance}",
+            "g = {:?} on {free_particles} free particle(s), (rho_s - rho_0) V_shell g each (weight less \
+             buoyancy); {balance}",
             self.g
         )
     }
