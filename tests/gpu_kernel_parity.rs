@@ -190,3 +190,67 @@ fn update_fields_matches_its_cpu_twin() {
         |k| format!("cell {} {:?} axis {}", k / 3, grid.coords(k / 3), k % 3),
     );
 }
+
+/// The thermal stream-collide against its CPU twin: the same draws (the hash of seed, step and
+/// cell) give the same noise, within the f32 round-off bound of the module docs (the noise per
+/// population is about sqrt(3 kT w_i) ~ 1e-2 here, its roundings a few 1e-9). Noise drawn with a
+/// wrong key, direction or amplitude differs by about 1e-3, which the second check shows is far
+/// above the tolerance.
+#[test]
+fn thermal_stream_collide_matches_its_cpu_twin() {
+    use ciliasim::fluid::cpu::stream_collide::StepNoise;
+    use ciliasim::fluid::fluctuations::{Fluctuations, NoiseModes, step_key};
+    let Some(mut device) = gpu_or_skip("thermal stream_collide parity") else {
+        return;
+    };
+    let (layout, solid, _) = scene();
+    let grid = layout.grid;
+    let thermal = Fluctuations { kt: 1e-4, seed: 9 };
+    // Step 7 of the run: the key depends on it.
+    let step = 7;
+    for op in &operators()[..3] {
+        let relax = Relaxation::from(*op);
+        let mut gpu =
+            GpuFluid::with_device(device, setup(&layout, &solid, relax)).expect("GPU backend");
+        let g = random_populations(grid.cells(), 0.05, 13);
+        gpu.set_populations(&g).expect("upload");
+        gpu.set_fluctuations(Some(thermal), step)
+            .expect("the operator can be thermalised");
+        gpu.run_kernels(&[Kernel::StreamCollide])
+            .expect("stream_collide");
+        let got = gpu.populations().expect("read back");
+        let noise = StepNoise {
+            kt: thermal.kt,
+            modes: NoiseModes::of(&relax).expect("thermalisable"),
+            key: step_key(thermal.seed, step),
+        };
+        let mut want = g.clone();
+        stream_collide::stream_collide_fluctuating(
+            &grid, &solid, &g, &mut want, &relax, RHO0, FORCE, &noise,
+        );
+        let mut plain = g.clone();
+        stream_collide::stream_collide(&grid, &solid, &g, &mut plain, &relax, RHO0, FORCE);
+        let n = grid.cells();
+        let fluid: Vec<usize> = (0..19 * n).filter(|k| !solid[k % n]).collect();
+        let pick = |v: &[f64]| fluid.iter().map(|&k| v[k]).collect::<Vec<_>>();
+        let at = population_index(grid);
+        assert_close(
+            &format!("thermal stream_collide {}", op.name()),
+            &pick(&want),
+            &pick(&got),
+            TOL,
+            |k| at(fluid[k]),
+        );
+        let noise_size = pick(&want)
+            .iter()
+            .zip(pick(&plain))
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(
+            noise_size > 1e-3,
+            "{}: the noise is only {noise_size}",
+            op.name()
+        );
+        device = gpu.into_device();
+    }
+}

@@ -51,6 +51,21 @@ fn a_gpu_mrt_run_with_every_fluid_input_matches_the_cpu_run() {
     ));
 }
 
+/// With thermal fluctuations both backends draw the same noise step after step: the thermal
+/// velocities (sqrt(kT / rho) = 3e-3, as large as the flow) agree as closely as the flow does
+/// without them, and a step drawn with a stale or wrong key would differ by the thermal speed.
+#[test]
+fn a_gpu_run_with_thermal_fluctuations_matches_the_cpu_run() {
+    if gpu_support::gpu_or_skip("a_gpu_run_with_thermal_fluctuations_matches_the_cpu_run").is_none()
+    {
+        return;
+    }
+    check_run_parity(&SCENE.replace(
+        "collision = \"trt\"",
+        "collision = \"trt\"\nkt = 1e-5\nnoise_seed = 4",
+    ));
+}
+
 /// 200 steps of `scene` on the CPU and on the GPU backend, both f32, compared cell by cell.
 fn check_run_parity(scene: &str) {
     let plan = Plan::from_scene(&SceneSource::parse(scene, "parity.toml").expect("parses"))

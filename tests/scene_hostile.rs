@@ -484,6 +484,53 @@ const CASES: &[(&str, &str, &str)] = &[
         "[solid]\ncoupled = false\n[gravity]\ng = [0.0, -1e-5, 0.0]\n[run]",
         "`gravity`",
     ),
+    // Thermal fluctuations: the energy, its seed, and an operator it cannot thermalise.
+    (
+        "collision = \"ladd\"",
+        "collision = \"ladd\"\nkt = nan",
+        "`fluid.kt`",
+    ),
+    (
+        "collision = \"ladd\"",
+        "collision = \"ladd\"\nkt = -1e-4",
+        "`fluid.kt`",
+    ),
+    (
+        "collision = \"ladd\"",
+        "collision = \"ladd\"\nkt = 0.0",
+        "`fluid.kt`",
+    ),
+    (
+        "collision = \"ladd\"",
+        "collision = \"ladd\"\nkt = 1e300",
+        "`fluid.kt`",
+    ),
+    // sqrt(5e-3) x 6 = 0.42 thermal peak, past run.max_speed = 0.35.
+    (
+        "collision = \"ladd\"",
+        "collision = \"ladd\"\nkt = 5e-3",
+        "`fluid.kt`",
+    ),
+    (
+        "collision = \"ladd\"",
+        "collision = \"mrt\"\nkt = 1e-5",
+        "`fluid.kt`",
+    ),
+    (
+        "collision = \"ladd\"",
+        "collision = \"ladd\"\nkt = 1e-5\nnoise_seed = -1",
+        "`fluid.noise_seed`",
+    ),
+    (
+        "collision = \"ladd\"",
+        "collision = \"ladd\"\nkt = 1e-5\nnoise_seed = 4294967296",
+        "`fluid.noise_seed`",
+    ),
+    (
+        "collision = \"ladd\"",
+        "collision = \"ladd\"\nnoise_seed = 3",
+        "`fluid.noise_seed`",
+    ),
     // Names and files.
     ("name = \"hostile\"", "name = \"../../x/y\"", "`name`"),
     ("file = \"hostile.h5\"", "file = \"\"", "`output.file`"),
