@@ -6,3 +6,4 @@
 //! writes each case's error, wall time and memory as a CSV, a markdown table and figures.
 
 pub mod accuracy;
+pub mod brownian;
