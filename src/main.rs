@@ -6,8 +6,11 @@
 use anyhow::{Context, Result, bail};
 use ciliasim::scene::plan::BackendChoice;
 use ciliasim::scene::{Plan, SceneSource};
+use ciliasim::fluid::Fields;
+use ciliasim::output::Checkpoint;
 use ciliasim::sim::measure::{Measurements, StepRecords};
-use ciliasim::sim::{Simulation, open_backend};
+use ciliasim::sim::run::{Outcome, Run, RunSink, SinkError};
+use ciliasim::sim::{Diagnostics, Simulation, Stage, open_backend};
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -855,15 +858,10 @@ fn run(args: RunArgs) -> Result<()> {
     }
     let inputs: Vec<&std::path::Path> = scene.iter().chain(&resume).map(|p| p.as_path()).collect();
     ciliasim::output::RunFiles::claim(&plan.output_file, &plan.checkpoint_file(), &inputs, force)?;
-    let mut rec = output::open(&plan, &src, &sim, force)?;
+    let rec = output::open(&plan, &src, &sim, force)?;
     let first_step = sim.step_count();
-    let mut measure = sim
-        .solids()
-        .and_then(|s| Measurements::new(&plan, s, first_step));
-    if let Some(m) = &measure {
-        rec.measurement_setup(m)
-            .context("writing the description of the measurements")?;
-    }
+    let mut run = Run::new(sim, &src.text);
+    eprintln!("stages: {}", Stage::list(&run.stages()));
 
     let stop = cli::stop::install(Duration::from_secs_f64(grace), rec.hard_stop())
         .context("installing the Ctrl-C handler")?;
@@ -884,133 +882,31 @@ fn run(args: RunArgs) -> Result<()> {
         .expect("the progress template should be valid"),
     );
     let fluid_cells = plan.layout.grid.cells() as f64;
-    let mut period_message = String::new();
     let start = Instant::now();
-    let mut status = String::from("completed");
-    let result = (|| -> Result<()> {
-        let n = sim.step_count();
-        if plan.diagnostics_every > 0 {
-            let (d, _) = sim.diagnostics()?;
-            rec.diagnostics(&d)
-                .with_context(|| format!("writing the diagnostics of step {n}"))?;
-        }
-        let bodies_every = plan.bodies.as_ref().map(|b| b.record_every).unwrap_or(0);
-        if bodies_every > 0 {
-            rec.bodies(&sim)
-                .with_context(|| format!("writing the body records of step {n}"))?;
-        }
-        if plan.meshes_every > 0 {
-            rec.meshes(&sim)
-                .with_context(|| format!("writing the body meshes of step {n}"))?;
-        }
-        while sim.step_count() < plan.steps {
-            if stop.requested() {
-                stop.begin_orderly_stop();
-                let n = sim.step_count();
-                let ck = plan.checkpoint_file();
-                let state = sim.checked_checkpoint(&src.text).with_context(|| {
-                    format!(
-                        "no checkpoint written: the state of step {n} fails the stability guard"
-                    )
-                })?;
-                rec.checkpoint(&ck, &state)
-                    .with_context(|| format!("writing the checkpoint of step {n}"))?;
-                status = format!("interrupted at step {n}; checkpoint {}", ck.display());
-                break;
-            }
-            let next = sim.step_count() + 1;
-            sim.step()
-                .with_context(|| format!("the run stopped at step {next}"))?;
-            let n = sim.step_count();
-            stop.set_step(n);
-            let due = sim.readbacks_due();
-            let last = due.last;
-            let diag_due = due.diagnostics;
-            let checkpoint_due = due.checkpoint;
-            // The last step is always checked, and with the populations too: a run must not be
-            // reported as completed with a state that blew up after the last regular check.
-            if last {
-                sim.check_state()?;
-            }
-            if due.snapshot {
-                let (d, fields) = sim.diagnostics()?;
-                if diag_due {
-                    rec.diagnostics(&d)
-                        .with_context(|| format!("writing the diagnostics of step {n}"))?;
-                }
-                rec.snapshot(n, &plan, &fields)
-                    .with_context(|| format!("writing the field snapshot of step {n}"))?;
-            } else if due.guard {
-                // The guard's reduction: on the GPU a few numbers come back, not the fields.
-                let d = sim.guard()?;
-                if diag_due {
-                    rec.diagnostics(&d)
-                        .with_context(|| format!("writing the diagnostics of step {n}"))?;
-                }
-            }
-            if let (Some(m), Some(solids)) = (&mut measure, sim.solids()) {
-                let records = m.after_step(n, solids);
-                if m.wants_fields(n) {
-                    let fields = sim.fields()?;
-                    m.sample_fields(&fields, &plan.layout, sim.fluid().solid());
-                }
-                if records != StepRecords::default() {
-                    rec.measurements(&records, &m.summary())
-                        .with_context(|| format!("writing the measurements of step {n}"))?;
-                    if let Some(p) = records.periods.last() {
-                        period_message = format!(
-                            "  period {}: U R Sp^4/nu = ({:.3}, {:.3}, {:.3}) at y = {:.1}",
-                            p.index,
-                            p.normalised_velocity[0],
-                            p.normalised_velocity[1],
-                            p.normalised_velocity[2],
-                            p.height
-                        );
-                    }
-                }
-            }
-            if sim.due(bodies_every) {
-                rec.bodies(&sim)
-                    .with_context(|| format!("writing the body records of step {n}"))?;
-                if let Some(m) = &measure
-                    && !m.tracers().is_empty()
-                {
-                    rec.tracers(n, m.tracers())
-                        .with_context(|| format!("writing the tracers of step {n}"))?;
-                }
-            }
-            // Like snapshots, meshes are written at the last step too, so that the sidecar's
-            // last time shows the bodies over the last fluid snapshot.
-            if plan.meshes_every > 0 && (sim.due(plan.meshes_every) || last) {
-                rec.meshes(&sim)
-                    .with_context(|| format!("writing the body meshes of step {n}"))?;
-            }
-            if checkpoint_due {
-                let state = sim.checked_checkpoint(&src.text).with_context(|| {
-                    format!(
-                        "no checkpoint written: the state of step {n} fails the stability guard"
-                    )
-                })?;
-                rec.checkpoint(&plan.checkpoint_file(), &state)
-                    .with_context(|| format!("writing the checkpoint of step {n}"))?;
-            }
-            if n.is_multiple_of(50) || last {
-                let secs = start.elapsed().as_secs_f64();
-                bar.set_position(n);
-                bar.set_message(format!(
-                    "{:.1} MLUPS{period_message}",
-                    fluid_cells * (n - first_step) as f64 / secs / 1e6
-                ));
-            }
-        }
-        Ok(())
-    })();
+    let mut sink = RunOutput {
+        rec,
+        plan: &plan,
+        stop: &stop,
+        bar,
+        start,
+        first_step,
+        fluid_cells,
+        period_message: String::new(),
+    };
+    let result = run.run(&mut sink).map_err(anyhow::Error::new);
+    let RunOutput { mut rec, bar, .. } = sink;
+    let status = match &result {
+        Ok(Outcome::Completed) => "completed".to_string(),
+        Ok(Outcome::Interrupted { step }) => format!(
+            "interrupted at step {step}; checkpoint {}",
+            plan.checkpoint_file().display()
+        ),
+        Err(e) => format!("failed: {e:#}"),
+    };
     bar.finish_and_clear();
     let secs = start.elapsed().as_secs_f64();
-    if let Err(e) = &result {
-        status = format!("failed: {e:#}");
-    }
-    if let Some(m) = &measure {
+    let sim = run.simulation();
+    if let Some(m) = run.measurements() {
         // The averages so far, whatever the end: an interrupted run keeps what it measured.
         if let Err(e) = rec.measurements(&StepRecords::default(), &m.summary()) {
             eprintln!("warning: the measurement summary could not be written: {e:#}");
@@ -1019,13 +915,13 @@ fn run(args: RunArgs) -> Result<()> {
     let finished = rec.finish(sim.step_count(), secs, &status);
     // The run's own error comes first: a failed final status (a full disk, say) is secondary.
     match (&result, finished) {
-        (Ok(()), Err(f)) => return Err(f.context("recording the final status")),
+        (Ok(_), Err(f)) => return Err(f.context("recording the final status")),
         (Err(_), Err(f)) => {
             eprintln!("warning: the final status could not be recorded either: {f:#}")
         }
         _ => {}
     }
-    result?;
+    let outcome = result?;
     let n = sim.step_count();
     eprintln!(
         "{status}: {n} steps in {secs:.1} s ({:.1} MLUPS) on {}; results in {}",
@@ -1033,7 +929,7 @@ fn run(args: RunArgs) -> Result<()> {
         sim.backend_description(),
         plan.output_file.display()
     );
-    if let Some(m) = &measure {
+    if let Some(m) = run.measurements() {
         let sm = m.summary();
         eprintln!(
             "measurements: {} periods, {} after the transient; mean U R Sp^4/nu = ({:.4}, {:.4}, {:.4}) at mean \
@@ -1059,20 +955,98 @@ fn run(args: RunArgs) -> Result<()> {
             sim.stage_times().report()
         );
     }
-    if status.starts_with("interrupted") {
+    if let Outcome::Interrupted { .. } = outcome {
         std::process::exit(cli::stop::EXIT_INTERRUPTED);
     }
     Ok(())
 }
 
+/// Where `ciliasim run` hands a run's records: the results file, the progress bar, and the stop
+/// requests of the signal handler.
+struct RunOutput<'a> {
+    rec: output::Output,
+    /// The plan as the command line changed it (its output file, when resumed).
+    plan: &'a Plan,
+    stop: &'a cli::stop::StopControl,
+    bar: indicatif::ProgressBar,
+    start: Instant,
+    first_step: u64,
+    fluid_cells: f64,
+    /// The last period measured, for the progress bar.
+    period_message: String,
+}
+
+impl RunSink for RunOutput<'_> {
+    fn stop_requested(&mut self) -> bool {
+        let requested = self.stop.requested();
+        if requested {
+            self.stop.begin_orderly_stop();
+        }
+        requested
+    }
+
+    fn reached(&mut self, step: u64) {
+        self.stop.set_step(step);
+    }
+
+    fn progress(&mut self, step: u64) {
+        let secs = self.start.elapsed().as_secs_f64();
+        self.bar.set_position(step);
+        self.bar.set_message(format!(
+            "{:.1} MLUPS{}",
+            self.fluid_cells * (step - self.first_step) as f64 / secs / 1e6,
+            self.period_message
+        ));
+    }
+
+    fn measurement_setup(&mut self, m: &Measurements) -> Result<(), SinkError> {
+        Ok(self.rec.measurement_setup(m)?)
+    }
+
+    fn diagnostics(&mut self, d: &Diagnostics) -> Result<(), SinkError> {
+        Ok(self.rec.diagnostics(d)?)
+    }
+
+    fn snapshot(&mut self, step: u64, fields: &Fields) -> Result<(), SinkError> {
+        Ok(self.rec.snapshot(step, self.plan, fields)?)
+    }
+
+    fn measurements(&mut self, records: &StepRecords, m: &Measurements) -> Result<(), SinkError> {
+        self.rec.measurements(records, &m.summary())?;
+        if let Some(p) = records.periods.last() {
+            self.period_message = format!(
+                "  period {}: U R Sp^4/nu = ({:.3}, {:.3}, {:.3}) at y = {:.1}",
+                p.index,
+                p.normalised_velocity[0],
+                p.normalised_velocity[1],
+                p.normalised_velocity[2],
+                p.height
+            );
+        }
+        Ok(())
+    }
+
+    fn bodies(&mut self, sim: &Simulation) -> Result<(), SinkError> {
+        Ok(self.rec.bodies(sim)?)
+    }
+
+    fn tracers(&mut self, step: u64, planes: &[Vec<[f64; 3]>]) -> Result<(), SinkError> {
+        Ok(self.rec.tracers(step, planes)?)
+    }
+
+    fn meshes(&mut self, sim: &Simulation) -> Result<(), SinkError> {
+        Ok(self.rec.meshes(sim)?)
+    }
+
+    fn checkpoint(&mut self, ck: &Checkpoint) -> Result<(), SinkError> {
+        Ok(self.rec.checkpoint(&self.plan.checkpoint_file(), ck)?)
+    }
+}
+
 /// The glue between a run and the HDF5 recorder.
 mod output {
     use super::*;
-    use ciliasim::fluid::Fields;
-    use ciliasim::output::{
-        BodyMesh, Checkpoint, Diagnostics as Row, FieldGeometry, Recorder, RunMetadata,
-    };
-    use ciliasim::sim::Diagnostics;
+    use ciliasim::output::{BodyMesh, Diagnostics as Row, FieldGeometry, Recorder, RunMetadata};
     use ciliasim::sim::measure::Summary;
     use ciliasim::solid::{Surface, SurfaceMesh};
     use std::sync::{Arc, Mutex, MutexGuard};

@@ -267,13 +267,30 @@ pub struct Measurements {
     tracers: Vec<Vec<[f64; 3]>>,
     size: [usize; 3],
     periodic: [bool; 3],
+    samples: SampleCounts,
+}
+
+/// How many velocity samples the measurements have taken since they started.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct SampleCounts {
+    /// Samples added to the plane averages ([`Measurements::sample_planes`]).
+    pub planes: u64,
+    /// Advections of the tracers ([`Measurements::advect_tracers`]).
+    pub tracers: u64,
 }
 
 impl Measurements {
+    /// What a plan measures: its `[measurements]`, when it has driven bodies whose beat gives the
+    /// periods to measure over; `None` when the scene measures nothing.
+    pub fn planned(plan: &Plan) -> Option<&MeasurementPlan> {
+        plan.bodies.as_ref()?.period()?;
+        plan.measurements.as_ref()
+    }
+
     /// The measurements a plan asks for, starting at `step` with the bodies as they are; `None`
-    /// when the scene measures nothing.
+    /// when the scene measures nothing ([`Measurements::planned`]).
     pub fn new(plan: &Plan, solids: &SolidStage, step: u64) -> Option<Self> {
-        let m = plan.measurements.clone()?;
+        let m = Self::planned(plan)?.clone();
         let bodies = plan.bodies.as_ref()?;
         let period = bodies.period()?;
         let (cell_length, _) = bodies
@@ -406,6 +423,7 @@ impl Measurements {
             tracers,
             size,
             periodic: plan.layout.periodic,
+            samples: SampleCounts::default(),
         })
     }
 
@@ -425,6 +443,11 @@ impl Measurements {
     /// The tracers of each seeded plane.
     pub fn tracers(&self) -> &[Vec<[f64; 3]>] {
         &self.tracers
+    }
+
+    /// The velocity samples taken so far.
+    pub fn samples(&self) -> SampleCounts {
+        self.samples
     }
 
     /// The periods measured so far.
@@ -531,9 +554,9 @@ impl Measurements {
         })
     }
 
-    /// Takes a velocity sample: adds it to the plane sums and advects the tracers over the
-    /// `fields_every` steps since the last sample (midpoint rule in the sampled field).
-    pub fn sample_fields(&mut self, fields: &Fields, layout: &Layout, solid: &[bool]) {
+    /// Adds a velocity sample to the plane sums of the current period.
+    pub fn sample_planes(&mut self, fields: &Fields, layout: &Layout, solid: &[bool]) {
+        self.samples.planes += 1;
         let size = self.size;
         for p in &mut self.planes {
             let (a, b) = in_plane_axes(p.plan.normal);
@@ -579,6 +602,12 @@ impl Measurements {
                 }
             }
         }
+    }
+
+    /// Advects the tracers through a velocity sample over the `fields_every` steps since the last
+    /// one (midpoint rule in the sampled field).
+    pub fn advect_tracers(&mut self, fields: &Fields, layout: &Layout, solid: &[bool]) {
+        self.samples.tracers += 1;
         let dt = self.plan.fields_every as f64;
         for set in &mut self.tracers {
             advect(set, fields, layout, solid, dt);

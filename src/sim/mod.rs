@@ -1,16 +1,19 @@
 //! The stepper, assembled from a scene: only the stages a scene calls for are built and run.
 //!
 //! The list of [`Stage`]s built from the scene is the step itself: [`Simulation::step`] runs
-//! exactly that list, in order. A fluid-only scene with fixed walls builds its links once, hands
-//! them to the backend and never synchronises with it inside the time loop, except at the
-//! diagnostics and stability-check cadence the scene asks for. A scene with coupled bodies runs,
-//! per step: the coupling (surfaces at time t to node changes and links, handed to the backend),
-//! the fluid step, the force read-back and its spreading onto the nodes, then the solid substeps
-//! that take the bodies to t + 1 under those forces. This module owns no numerics of its own: the
-//! fluid is a [`FluidSolver`], the bodies a [`solids::SolidStage`], the moving boundary a
-//! [`Coupling`]; output is the caller's.
+//! exactly that list, in order, and [`run::Run`] runs the record stages after it (diagnostics,
+//! snapshots, measurements, checkpoints), from the list [`run::record_stages`] derives once. A
+//! fluid-only scene with fixed walls builds its links once, hands them to the backend and never
+//! synchronises with it inside the time loop, except at the diagnostics and stability-check
+//! cadence the scene asks for. A scene with coupled bodies runs, per step: the coupling (surfaces
+//! at time t to node changes and links, handed to the backend), the fluid step, the force
+//! read-back and its spreading onto the nodes, then the solid substeps that take the bodies to
+//! t + 1 under those forces. This module owns no numerics of its own: the fluid is a
+//! [`FluidSolver`], the bodies a [`solids::SolidStage`], the moving boundary a [`Coupling`];
+//! writing the records is the caller's ([`run::RunSink`]).
 
 pub mod measure;
+pub mod run;
 pub mod solids;
 
 use crate::coupling::{Coupling, CouplingError};
@@ -21,7 +24,9 @@ use crate::scene::Plan;
 use crate::scene::plan::{BackendChoice, Precision};
 use std::time::{Duration, Instant};
 
-/// A stage of the time step; [`Simulation::stages`] lists the ones a scene runs.
+/// A stage of a run: those of the time step ([`Simulation::step`]), then the record stages that
+/// follow a step at the scene's cadences ([`run::Run`]); [`Simulation::stages`] lists the ones a
+/// scene runs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Stage {
     /// Node changes and links of the moving surfaces at the start of the step, handed to the
@@ -40,10 +45,57 @@ pub enum Stage {
     Solids,
     /// The Morse contact search between particles, cilia and walls, within the solid substeps.
     Contact,
-    /// Reading fields back for diagnostics and the stability guard (at the scene's cadence).
+    /// The stability guard and the diagnostics records (at the scene's cadence), and the check of
+    /// the whole state at the last step.
     Diagnostics,
-    /// Reading fields back for snapshots (at the scene's cadence).
+    /// Reading fields back for snapshots (at the scene's cadence and at the last step).
     Snapshots,
+    /// The period records and cilium shapes of `[measurements]`, from the bodies (every step,
+    /// nothing read back).
+    Measurements,
+    /// Adding a velocity sample to the plane averages (at `measurements.fields_every`, reading
+    /// the fields back).
+    PlaneAverages,
+    /// Advecting the tracers through a velocity sample (at `measurements.fields_every`, reading
+    /// the fields back, once for both sampling stages).
+    Tracers,
+    /// The body records, and the tracer positions with them (at `output.bodies_every`).
+    BodyRecords,
+    /// The bodies' surface meshes (at `output.meshes_every` and at the last step).
+    Meshes,
+    /// A checkpoint of the whole state, checked first (at `output.checkpoint_every`).
+    Checkpoints,
+}
+
+impl Stage {
+    /// The stage's name, as listed by `ciliasim check` and at the start of a run.
+    pub fn name(self) -> &'static str {
+        match self {
+            Stage::Coupling => "coupling",
+            Stage::OscillatingForce => "oscillating force",
+            Stage::Fluid => "fluid",
+            Stage::ForceSpreading => "force spreading",
+            Stage::Solids => "solids",
+            Stage::Contact => "contact",
+            Stage::Diagnostics => "diagnostics",
+            Stage::Snapshots => "snapshots",
+            Stage::Measurements => "measurements",
+            Stage::PlaneAverages => "plane averages",
+            Stage::Tracers => "tracers",
+            Stage::BodyRecords => "body records",
+            Stage::Meshes => "meshes",
+            Stage::Checkpoints => "checkpoints",
+        }
+    }
+
+    /// The names of `stages`, in order, comma separated.
+    pub fn list(stages: &[Stage]) -> String {
+        stages
+            .iter()
+            .map(|s| s.name())
+            .collect::<Vec<_>>()
+            .join(", ")
+    }
 }
 
 /// Wall-clock time spent in each stage of the step since the run started, for reports.
@@ -439,14 +491,11 @@ impl Simulation {
         self.fluid.describe()
     }
 
-    /// The stages this scene runs: those of every step, in order, then the read-backs the
-    /// scene's cadence calls for.
+    /// The stages this scene runs: those of every step, in order, then the record stages a run
+    /// performs after it ([`run::record_stages`], the list [`run::Run`] iterates).
     pub fn stages(&self) -> Vec<Stage> {
         let mut s = self.stages.clone();
-        s.push(Stage::Diagnostics);
-        if self.plan.fields_every > 0 {
-            s.push(Stage::Snapshots);
-        }
+        s.extend(run::record_stages(&self.plan));
         s
     }
 
@@ -501,8 +550,9 @@ impl Simulation {
                     solids.advance(t)?;
                     self.times.solids += start.elapsed();
                 }
-                // Contact runs inside the solid substeps; read-backs are the caller's.
-                Stage::Contact | Stage::Diagnostics | Stage::Snapshots => {}
+                // Contact runs inside the solid substeps.
+                Stage::Contact => {}
+                record => unreachable!("the record stage {record:?} is the run's, not the step's"),
             }
         }
         self.step += 1;
@@ -511,7 +561,7 @@ impl Simulation {
     }
 
     /// What the run loop reads back after the step just taken, by the scene's cadences: the one
-    /// schedule of `ciliasim run`, so that tests can count what a scene makes it read.
+    /// schedule of [`run::Run`], so that tests can count what a scene makes it read.
     pub fn readbacks_due(&self) -> Readbacks {
         let p = &self.plan;
         let last = self.step == p.steps;
