@@ -4,10 +4,10 @@
 //! except the binary's own modules under `src/cli/` (stopping a run on a signal).
 
 use anyhow::{Context, Result, bail};
-use ciliasim::scene::plan::BackendChoice;
-use ciliasim::scene::{Plan, SceneSource};
 use ciliasim::fluid::Fields;
 use ciliasim::output::Checkpoint;
+use ciliasim::scene::plan::BackendChoice;
+use ciliasim::scene::{Plan, SceneSource};
 use ciliasim::sim::measure::{Measurements, StepRecords};
 use ciliasim::sim::run::{Outcome, Run, RunSink, SinkError};
 use ciliasim::sim::{Diagnostics, Simulation, Stage, open_backend};

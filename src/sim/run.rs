@@ -191,6 +191,11 @@ impl Run {
         &self.state.sim
     }
 
+    /// The simulation, as the run left it.
+    pub fn into_simulation(self) -> Simulation {
+        self.state.sim
+    }
+
     /// The measurements, when the scene takes any.
     pub fn measurements(&self) -> Option<&Measurements> {
         self.state.measurements.as_ref()
