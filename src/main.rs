@@ -304,6 +304,19 @@ fn check(scene: Option<PathBuf>) -> Result<()> {
         );
     }
     println!("steps      {}", plan.steps);
+    let solids = plan
+        .bodies
+        .as_ref()
+        .map(|b| {
+            let lengths = plan.layout.size.map(|n| n as f64);
+            ciliasim::sim::solids::SolidStage::new(b, lengths, plan.layout.periodic)
+        })
+        .transpose()
+        .context("building the scene's bodies")?;
+    println!(
+        "stages     {}",
+        Stage::list(&ciliasim::sim::run_stages(&plan, solids.as_ref()))
+    );
     print_scales(&plan);
     let m = plan.memory;
     println!(

@@ -3,7 +3,9 @@
 
 use ciliasim::scene::plan::BackendChoice;
 use ciliasim::scene::{Plan, SceneSource};
-use ciliasim::sim::{SimError, Simulation, Stage, open_backend};
+use ciliasim::sim::run::Run;
+use ciliasim::sim::solids::SolidStage;
+use ciliasim::sim::{SimError, Simulation, Stage, open_backend, run_stages};
 
 fn simulation(text: &str) -> Simulation {
     let src = SceneSource::parse(text, "test.toml").expect("scene parses");
@@ -120,4 +122,86 @@ max_speed = 0.2
         }
         other => panic!("expected an instability error, got {other:?}"),
     }
+}
+
+/// The default scene with every record it can take: what `ciliasim check` lists (from the plan and
+/// the bodies, without a fluid backend), what the stepper lists and what the run loop iterates
+/// are one list, in the order they run.
+#[test]
+fn check_the_stepper_and_the_run_loop_list_the_same_stages() {
+    let mut text: toml::Value =
+        toml::from_str(ciliasim::scene::DEFAULT_SCENE).expect("the default scene is TOML");
+    let t = text.as_table_mut().expect("a table");
+    let extra: toml::Value = toml::from_str(
+        r#"
+fields_every = 10
+plane = [{ normal = "y", at = 25.0 }]
+tracers = [{ normal = "y", at = 40.0 }]
+"#,
+    )
+    .expect("TOML");
+    let m = t
+        .get_mut("measurements")
+        .and_then(|m| m.as_table_mut())
+        .expect("[measurements]");
+    m.extend(extra.as_table().expect("a table").clone());
+    let out = t
+        .get_mut("output")
+        .and_then(|o| o.as_table_mut())
+        .expect("[output]");
+    out.insert("meshes_every".into(), toml::Value::Integer(100));
+    out.insert("checkpoint_every".into(), toml::Value::Integer(1000));
+    let text = toml::to_string(&text).expect("serialises");
+    let src = SceneSource::parse(&text, "all.toml").expect("scene parses");
+    let plan = Plan::from_scene(&src).expect("scene is valid");
+    let bodies = plan.bodies.as_ref().expect("bodies");
+    let solids = SolidStage::new(
+        bodies,
+        plan.layout.size.map(|n| n as f64),
+        plan.layout.periodic,
+    )
+    .expect("the bodies build");
+    let listed = run_stages(&plan, Some(&solids));
+    assert_eq!(
+        listed,
+        vec![
+            Stage::Coupling,
+            Stage::Fluid,
+            Stage::ForceSpreading,
+            Stage::Solids,
+            Stage::Contact,
+            Stage::Diagnostics,
+            Stage::Snapshots,
+            Stage::Measurements,
+            Stage::PlaneAverages,
+            Stage::Tracers,
+            Stage::BodyRecords,
+            Stage::Meshes,
+            Stage::Checkpoints,
+        ]
+    );
+    let fluid = open_backend(&plan, BackendChoice::Cpu).expect("CPU backend");
+    let sim = Simulation::new(plan, fluid).expect("the scene builds");
+    assert_eq!(sim.stages(), listed);
+    let run = Run::new(sim, &text);
+    assert_eq!(run.stages(), listed);
+}
+
+/// `ciliasim check` prints the stage list of a scene without running it.
+#[test]
+fn check_prints_the_stages_of_a_fluid_only_scene() {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_ciliasim"))
+        .args([
+            "check",
+            concat!(env!("CARGO_MANIFEST_DIR"), "/configs/couette.toml"),
+        ])
+        .output()
+        .expect("the binary runs");
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{text}");
+    assert!(
+        text.lines()
+            .any(|l| l == "stages     fluid, diagnostics, snapshots"),
+        "{text}"
+    );
 }

@@ -300,6 +300,37 @@ fn equilibrium_populations(
     g
 }
 
+/// The stages of every step of `plan`, in order, with its bodies built (`solids`, when it has
+/// any): what [`Simulation::step`] runs.
+pub fn step_stages(plan: &Plan, solids: Option<&solids::SolidStage>) -> Vec<Stage> {
+    let coupled = solids.is_some() && plan.bodies.as_ref().is_some_and(|b| b.coupled);
+    let mut stages = Vec::new();
+    if coupled {
+        stages.push(Stage::Coupling);
+    }
+    if plan.body_force_omega != 0.0 {
+        stages.push(Stage::OscillatingForce);
+    }
+    stages.push(Stage::Fluid);
+    if coupled {
+        stages.push(Stage::ForceSpreading);
+    }
+    if let Some(s) = solids {
+        stages.push(Stage::Solids);
+        if s.has_contact() {
+            stages.push(Stage::Contact);
+        }
+    }
+    stages
+}
+
+/// Every stage a run of `plan` performs: those of each step, then the record stages after it.
+pub fn run_stages(plan: &Plan, solids: Option<&solids::SolidStage>) -> Vec<Stage> {
+    let mut s = step_stages(plan, solids);
+    s.extend(run::record_stages(plan));
+    s
+}
+
 impl Simulation {
     /// Assembles the stepper: the bodies are built only when the scene has some, and coupled to
     /// the fluid unless the scene says not.
@@ -322,23 +353,7 @@ impl Simulation {
             }
             _ => None,
         };
-        let mut stages = Vec::new();
-        if coupling.is_some() {
-            stages.push(Stage::Coupling);
-        }
-        if plan.body_force_omega != 0.0 {
-            stages.push(Stage::OscillatingForce);
-        }
-        stages.push(Stage::Fluid);
-        if coupling.is_some() {
-            stages.push(Stage::ForceSpreading);
-        }
-        if let Some(s) = &solids {
-            stages.push(Stage::Solids);
-            if s.has_contact() {
-                stages.push(Stage::Contact);
-            }
-        }
+        let stages = step_stages(&plan, solids.as_ref());
         Ok(Self {
             plan,
             fluid,
