@@ -125,8 +125,8 @@ max_speed = 0.2
 }
 
 /// The default scene with every record it can take: what `ciliasim check` lists (from the plan and
-/// the bodies, without a fluid backend), what the stepper lists and what the run loop iterates
-/// are one list, in the order they run.
+/// the bodies, without a fluid backend) and what the run loop iterates are one list, in the order
+/// they run; the stepper's list is that one without the records that read nothing from the fluid.
 #[test]
 fn check_the_stepper_and_the_run_loop_list_the_same_stages() {
     let mut text: toml::Value =
@@ -182,7 +182,13 @@ tracers = [{ normal = "y", at = 40.0 }]
     );
     let fluid = open_backend(&plan, BackendChoice::Cpu).expect("CPU backend");
     let sim = Simulation::new(plan, fluid).expect("the scene builds");
-    assert_eq!(sim.stages(), listed);
+    // The stepper lists its own stages and the record stages that read the fluid back.
+    let stepper: Vec<Stage> = listed
+        .iter()
+        .copied()
+        .filter(|s| ![Stage::Measurements, Stage::BodyRecords, Stage::Meshes].contains(s))
+        .collect();
+    assert_eq!(sim.stages(), stepper);
     let run = Run::new(sim, &text);
     assert_eq!(run.stages(), listed);
 }

@@ -15,6 +15,9 @@
 pub mod measure;
 pub mod run;
 pub mod solids;
+mod stage;
+
+pub use stage::{Stage, run_stages, step_stages};
 
 use crate::coupling::{Coupling, CouplingError};
 use crate::fluid::cpu::CpuFluid;
@@ -23,80 +26,6 @@ use crate::fluid::{Fields, FluidError, FluidSetup, FluidSolver};
 use crate::scene::Plan;
 use crate::scene::plan::{BackendChoice, Precision};
 use std::time::{Duration, Instant};
-
-/// A stage of a run: those of the time step ([`Simulation::step`]), then the record stages that
-/// follow a step at the scene's cadences ([`run::Run`]); [`Simulation::stages`] lists the ones a
-/// scene runs.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Stage {
-    /// Node changes and links of the moving surfaces at the start of the step, handed to the
-    /// fluid backend (only with coupled bodies).
-    Coupling,
-    /// Updating a time-dependent body force before each fluid step.
-    OscillatingForce,
-    /// Node changes, interpolated bounce-back on the fixed and moving links, and the fused
-    /// stream-and-collide.
-    Fluid,
-    /// Reading the moving links' forces and the node changes' momenta back and spreading them
-    /// onto the body nodes (only with coupled bodies).
-    ForceSpreading,
-    /// Velocity-Verlet substeps of the lattice-spring bodies, with the tip actuation and the
-    /// fluid forces.
-    Solids,
-    /// The Morse contact search between particles, cilia and walls, within the solid substeps.
-    Contact,
-    /// The stability guard and the diagnostics records (at the scene's cadence), and the check of
-    /// the whole state at the last step.
-    Diagnostics,
-    /// Reading fields back for snapshots (at the scene's cadence and at the last step).
-    Snapshots,
-    /// The period records and cilium shapes of `[measurements]`, from the bodies (every step,
-    /// nothing read back).
-    Measurements,
-    /// Adding a velocity sample to the plane averages (at `measurements.fields_every`, reading
-    /// the fields back).
-    PlaneAverages,
-    /// Advecting the tracers through a velocity sample (at `measurements.fields_every`, reading
-    /// the fields back, once for both sampling stages).
-    Tracers,
-    /// The body records, and the tracer positions with them (at `output.bodies_every`).
-    BodyRecords,
-    /// The bodies' surface meshes (at `output.meshes_every` and at the last step).
-    Meshes,
-    /// A checkpoint of the whole state, checked first (at `output.checkpoint_every`).
-    Checkpoints,
-}
-
-impl Stage {
-    /// The stage's name, as listed by `ciliasim check` and at the start of a run.
-    pub fn name(self) -> &'static str {
-        match self {
-            Stage::Coupling => "coupling",
-            Stage::OscillatingForce => "oscillating force",
-            Stage::Fluid => "fluid",
-            Stage::ForceSpreading => "force spreading",
-            Stage::Solids => "solids",
-            Stage::Contact => "contact",
-            Stage::Diagnostics => "diagnostics",
-            Stage::Snapshots => "snapshots",
-            Stage::Measurements => "measurements",
-            Stage::PlaneAverages => "plane averages",
-            Stage::Tracers => "tracers",
-            Stage::BodyRecords => "body records",
-            Stage::Meshes => "meshes",
-            Stage::Checkpoints => "checkpoints",
-        }
-    }
-
-    /// The names of `stages`, in order, comma separated.
-    pub fn list(stages: &[Stage]) -> String {
-        stages
-            .iter()
-            .map(|s| s.name())
-            .collect::<Vec<_>>()
-            .join(", ")
-    }
-}
 
 /// Wall-clock time spent in each stage of the step since the run started, for reports.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -300,37 +229,6 @@ fn equilibrium_populations(
     g
 }
 
-/// The stages of every step of `plan`, in order, with its bodies built (`solids`, when it has
-/// any): what [`Simulation::step`] runs.
-pub fn step_stages(plan: &Plan, solids: Option<&solids::SolidStage>) -> Vec<Stage> {
-    let coupled = solids.is_some() && plan.bodies.as_ref().is_some_and(|b| b.coupled);
-    let mut stages = Vec::new();
-    if coupled {
-        stages.push(Stage::Coupling);
-    }
-    if plan.body_force_omega != 0.0 {
-        stages.push(Stage::OscillatingForce);
-    }
-    stages.push(Stage::Fluid);
-    if coupled {
-        stages.push(Stage::ForceSpreading);
-    }
-    if let Some(s) = solids {
-        stages.push(Stage::Solids);
-        if s.has_contact() {
-            stages.push(Stage::Contact);
-        }
-    }
-    stages
-}
-
-/// Every stage a run of `plan` performs: those of each step, then the record stages after it.
-pub fn run_stages(plan: &Plan, solids: Option<&solids::SolidStage>) -> Vec<Stage> {
-    let mut s = step_stages(plan, solids);
-    s.extend(run::record_stages(plan));
-    s
-}
-
 impl Simulation {
     /// Assembles the stepper: the bodies are built only when the scene has some, and coupled to
     /// the fluid unless the scene says not.
@@ -506,11 +404,16 @@ impl Simulation {
         self.fluid.describe()
     }
 
-    /// The stages this scene runs: those of every step, in order, then the record stages a run
-    /// performs after it ([`run::record_stages`], the list [`run::Run`] iterates).
+    /// The stepper's stages: those of every step, in order, then the record stages of a run that
+    /// read the fluid back ([`Stage::reads_back`]), from the list [`run::Run`] iterates
+    /// ([`run::Run::stages`] lists them all).
     pub fn stages(&self) -> Vec<Stage> {
         let mut s = self.stages.clone();
-        s.extend(run::record_stages(&self.plan));
+        s.extend(
+            run::record_stages(&self.plan)
+                .into_iter()
+                .filter(|r| r.reads_back()),
+        );
         s
     }
 
