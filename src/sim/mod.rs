@@ -1,20 +1,26 @@
 //! The stepper, assembled from a scene: only the stages a scene calls for are built and run.
 //!
 //! The list of [`Stage`]s built from the scene is the step itself: [`Simulation::step`] runs
-//! exactly that list, in order. A fluid-only scene with fixed walls builds its links once, hands
-//! them to the backend and never synchronises with it inside the time loop, except at the
-//! diagnostics and stability-check cadence the scene asks for. A scene with coupled bodies runs,
-//! per step: the coupling (surfaces at time t to node changes and links, handed to the backend),
-//! the fluid step, the force read-back and its spreading onto the nodes, then the solid substeps
-//! that take the bodies to t + 1 under those forces. With gravity, the free particles take their
-//! excess weight within the substeps, and along the periodic axes of g the fluid takes the
-//! opposite force, spread over its cells of that step, so that the periodic frame gains no
-//! momentum (`crate::scene::gravity`). This module owns no numerics of its own: the
-//! fluid is a [`FluidSolver`], the bodies a [`solids::SolidStage`], the moving boundary a
-//! [`Coupling`]; output is the caller's.
+//! exactly that list, in order, and [`run::Run`] runs the record stages after it (diagnostics,
+//! snapshots, measurements, checkpoints), from the list [`run::record_stages`] derives once. A
+//! fluid-only scene with fixed walls builds its links once, hands them to the backend and never
+//! synchronises with it inside the time loop, except at the diagnostics and stability-check
+//! cadence the scene asks for. A scene with coupled bodies runs, per step: the coupling (surfaces
+//! at time t to node changes and links, handed to the backend), the fluid step, the force
+//! read-back and its spreading onto the nodes, then the solid substeps that take the bodies to
+//! t + 1 under those forces. With gravity, the free particles take their excess weight
+//! within the substeps, and along the periodic axes of g the fluid takes the opposite force,
+//! spread over its cells of that step, so that the periodic frame gains no momentum
+//! (`crate::scene::gravity`). This module owns no numerics of its own: the fluid is a
+//! [`FluidSolver`], the bodies a [`solids::SolidStage`], the moving boundary a [`Coupling`];
+//! writing the records is the caller's ([`run::RunSink`]).
 
 pub mod measure;
+pub mod run;
 pub mod solids;
+mod stage;
+
+pub use stage::{Stage, run_stages, step_stages};
 
 use crate::coupling::{Coupling, CouplingError};
 use crate::fluid::cpu::CpuFluid;
@@ -23,38 +29,6 @@ use crate::fluid::{Fields, FluidError, FluidSetup, FluidSolver};
 use crate::scene::Plan;
 use crate::scene::plan::{BackendChoice, Precision};
 use std::time::{Duration, Instant};
-
-/// A stage of the time step; [`Simulation::stages`] lists the ones a scene runs.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Stage {
-    /// Node changes and links of the moving surfaces at the start of the step, handed to the
-    /// fluid backend (only with coupled bodies).
-    Coupling,
-    /// Giving the free particles' excess weight back to the fluid along the periodic axes of g, as
-    /// a uniform body force over the fluid cells of the step (only with gravity along a periodic
-    /// axis); added to the scene's body force.
-    GravityBalance,
-    /// Updating a time-dependent body force before each fluid step.
-    OscillatingForce,
-    /// Node changes, interpolated bounce-back on the fixed and moving links, and the fused
-    /// stream-and-collide.
-    Fluid,
-    /// Reading the moving links' forces and the node changes' momenta back and spreading them
-    /// onto the body nodes (only with coupled bodies).
-    ForceSpreading,
-    /// Velocity-Verlet substeps of the lattice-spring bodies, with the tip actuation and the
-    /// fluid forces.
-    Solids,
-    /// The excess weight (weight less buoyancy) of the free particles, within the solid substeps
-    /// (only with gravity).
-    Gravity,
-    /// The Morse contact search between particles, cilia and walls, within the solid substeps.
-    Contact,
-    /// Reading fields back for diagnostics and the stability guard (at the scene's cadence).
-    Diagnostics,
-    /// Reading fields back for snapshots (at the scene's cadence).
-    Snapshots,
-}
 
 /// Wall-clock time spent in each stage of the step since the run started, for reports.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -312,30 +286,7 @@ impl Simulation {
             }
             _ => None,
         };
-        let mut stages = Vec::new();
-        if coupling.is_some() {
-            stages.push(Stage::Coupling);
-        }
-        // After the coupling: the cells the bodies cover in this step are known.
-        if balance.is_some() {
-            stages.push(Stage::GravityBalance);
-        }
-        if plan.body_force_omega != 0.0 {
-            stages.push(Stage::OscillatingForce);
-        }
-        stages.push(Stage::Fluid);
-        if coupling.is_some() {
-            stages.push(Stage::ForceSpreading);
-        }
-        if let Some(s) = &solids {
-            stages.push(Stage::Solids);
-            if gravity.is_some() {
-                stages.push(Stage::Gravity);
-            }
-            if s.has_contact() {
-                stages.push(Stage::Contact);
-            }
-        }
+        let stages = step_stages(&plan, solids.as_ref());
         Ok(Self {
             plan,
             fluid,
@@ -498,14 +449,16 @@ impl Simulation {
         self.fluid.describe()
     }
 
-    /// The stages this scene runs: those of every step, in order, then the read-backs the
-    /// scene's cadence calls for.
+    /// The stepper's stages: those of every step, in order, then the record stages of a run that
+    /// read the fluid back ([`Stage::reads_back`]), from the list [`run::Run`] iterates
+    /// ([`run::Run::stages`] lists them all).
     pub fn stages(&self) -> Vec<Stage> {
         let mut s = self.stages.clone();
-        s.push(Stage::Diagnostics);
-        if self.plan.fields_every > 0 {
-            s.push(Stage::Snapshots);
-        }
+        s.extend(
+            run::record_stages(&self.plan)
+                .into_iter()
+                .filter(|r| r.reads_back()),
+        );
         s
     }
 
@@ -576,8 +529,9 @@ impl Simulation {
                     solids.advance(t)?;
                     self.times.solids += start.elapsed();
                 }
-                // Weight and contact act inside the solid substeps; read-backs are the caller's.
-                Stage::Gravity | Stage::Contact | Stage::Diagnostics | Stage::Snapshots => {}
+                // Weight and contact act inside the solid substeps.
+                Stage::Gravity | Stage::Contact => {}
+                record => unreachable!("the record stage {record:?} is the run's, not the step's"),
             }
         }
         self.step += 1;
@@ -602,7 +556,7 @@ impl Simulation {
     }
 
     /// What the run loop reads back after the step just taken, by the scene's cadences: the one
-    /// schedule of `ciliasim run`, so that tests can count what a scene makes it read.
+    /// schedule of [`run::Run`], so that tests can count what a scene makes it read.
     pub fn readbacks_due(&self) -> Readbacks {
         let p = &self.plan;
         let last = self.step == p.steps;
