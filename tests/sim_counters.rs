@@ -223,9 +223,10 @@ fn a_particle_exchanges_with_the_fluid_once_a_step_and_searches_contacts_only_wi
 #[test]
 fn gravity_sets_the_fluid_force_only_when_its_cells_change_and_costs_nothing_when_off() {
     let steps = 100;
-    let (mut sim, counts) = simulation(&particle_scene(true, steps), BackendChoice::Cpu);
-    run_until_last(&mut sim);
+    let (mut run, counts) = simulation(&particle_scene(true, steps), BackendChoice::Cpu);
+    run_until_last(&mut run, &counts);
     assert_eq!(counts.snapshot().body_forces, 0);
+    let sim = run.simulation();
     assert_eq!(sim.gravity_balance(), [0.0; 3]);
     let solids = sim.solids().expect("a particle");
     assert_eq!(solids.excess_weight(), glam::DVec3::ZERO);
@@ -234,17 +235,19 @@ fn gravity_sets_the_fluid_force_only_when_its_cells_change_and_costs_nothing_whe
         "radius = 3.0",
         "radius = 3.0\ndensity = 2.0\n[gravity]\ng = [0.0, -1e-3, 0.0]",
     );
-    let (mut sim, counts) = simulation(&heavy, BackendChoice::Cpu);
+    let (mut run, counts) = simulation(&heavy, BackendChoice::Cpu);
+    let mut tally = Tally::of(&counts);
     let mut changes = 0;
     let mut covered = None;
-    while sim.step_count() + 1 < steps {
-        sim.step().expect("the scene steps");
-        let now = sim.coupling().expect("coupled").covered_cells();
+    while run.simulation().step_count() + 1 < steps {
+        run.step(&mut tally).expect("the scene steps");
+        let now = run.simulation().coupling().expect("coupled").covered_cells();
         if covered != Some(now) {
             changes += 1;
         }
         covered = Some(now);
     }
+    let sim = run.simulation();
     assert!(
         sim.gravity_balance()[1] > 0.0,
         "{:?}",
@@ -257,8 +260,8 @@ fn gravity_sets_the_fluid_force_only_when_its_cells_change_and_costs_nothing_whe
         "body_force = [1e-6, 0.0, 0.0]",
         "body_force = [1e-6, 0.0, 0.0]\nbody_force_omega = 0.05",
     );
-    let (mut sim, counts) = simulation(&oscillating, BackendChoice::Cpu);
-    run_until_last(&mut sim);
+    let (mut run, counts) = simulation(&oscillating, BackendChoice::Cpu);
+    run_until_last(&mut run, &counts);
     assert_eq!(counts.snapshot().body_forces, steps - 1);
 }
 
