@@ -132,6 +132,25 @@ enum StudyCommand {
         #[arg(long, default_value_t = 3)]
         cilia_periods: u32,
     },
+    /// Brownian motion of a shell particle in the fluctuating fluid: its diffusion coefficient
+    /// against the Einstein relation and Stokes-Einstein with the finite-box correction.
+    Brownian {
+        /// Edge of the periodic cube, cells (8 to 64).
+        #[arg(long = "box", default_value_t = 16)]
+        box_size: usize,
+        /// Particle radius, cells (2 to box / 3).
+        #[arg(long, default_value_t = 4.0)]
+        radius: f64,
+        /// Steps recorded for the diffusion (the MSD fit needs many times its window).
+        #[arg(long, default_value_t = 150_000)]
+        steps: u64,
+        /// k_B T in lattice units.
+        #[arg(long, default_value_t = 1e-4)]
+        kt: f64,
+        /// Seed of the thermal draws.
+        #[arg(long, default_value_t = 7)]
+        seed: u32,
+    },
 }
 
 fn main() -> Result<()> {
@@ -175,14 +194,23 @@ fn main() -> Result<()> {
 
 fn study(which: StudyCommand) -> Result<()> {
     use ciliasim::study::accuracy::{self, AccuracyConfig, Extent, Problem};
-    let StudyCommand::Accuracy {
-        out,
-        quick,
-        problem,
-        backend,
-        collision,
-        cilia_periods,
-    } = which;
+    let (out, quick, problem, backend, collision, cilia_periods) = match which {
+        StudyCommand::Accuracy {
+            out,
+            quick,
+            problem,
+            backend,
+            collision,
+            cilia_periods,
+        } => (out, quick, problem, backend, collision, cilia_periods),
+        StudyCommand::Brownian {
+            box_size,
+            radius,
+            steps,
+            kt,
+            seed,
+        } => return brownian(box_size, radius, steps, kt, seed),
+    };
     let mut cfg = AccuracyConfig::new(if quick { Extent::Quick } else { Extent::Full });
     if !problem.is_empty() {
         cfg.problems = problem
@@ -239,6 +267,34 @@ fn study(which: StudyCommand) -> Result<()> {
     for path in accuracy::write(&out, &results)? {
         println!("wrote {}", path.display());
     }
+    Ok(())
+}
+
+/// `ciliasim study brownian`: one measurement, printed.
+fn brownian(box_size: usize, radius: f64, steps: u64, kt: f64, seed: u32) -> Result<()> {
+    use ciliasim::study::brownian::{BrownianCase, measure};
+    let case =
+        BrownianCase::for_box(box_size, radius, steps, kt, seed).map_err(anyhow::Error::msg)?;
+    eprintln!(
+        "friction run of {} steps, then {} + {} steps with kT = {kt:e}; MSD fitted over lags {} to {}",
+        case.friction_steps, case.warmup, case.steps, case.lags.0, case.lags.1
+    );
+    let r = measure(&case).map_err(anyhow::Error::msg)?;
+    println!(
+        "L = {box_size}, R = {radius}, solid fraction {:.4}: zeta_p = {:.4}, m_p / M_f = {:.4}",
+        r.solid_fraction, r.zeta_p, r.mass_ratio
+    );
+    println!("D_p = {:.4e} +- {:.2e} (batch means)", r.d_p, r.d_p_err);
+    println!(
+        "Einstein: D_p zeta_p (1 + m_p / M_f) / kT = {:.3} +- {:.3} (expected 1)",
+        r.einstein_ratio, r.einstein_ratio_err
+    );
+    println!(
+        "Stokes-Einstein with the finite-box correction: D_p / D_SE = {:.3} +- {:.3}",
+        r.stokes_einstein_ratio,
+        r.stokes_einstein_ratio * r.d_p_err / r.d_p
+    );
+    println!("wall time {:.0} s", r.wall_seconds);
     Ok(())
 }
 

@@ -241,7 +241,11 @@ fn gravity_sets_the_fluid_force_only_when_its_cells_change_and_costs_nothing_whe
     let mut covered = None;
     while run.simulation().step_count() + 1 < steps {
         run.step(&mut tally).expect("the scene steps");
-        let now = run.simulation().coupling().expect("coupled").covered_cells();
+        let now = run
+            .simulation()
+            .coupling()
+            .expect("coupled")
+            .covered_cells();
         if covered != Some(now) {
             changes += 1;
         }

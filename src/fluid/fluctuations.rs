@@ -17,6 +17,7 @@
 //!   three momentum components (BGK: both at omega = 1/tau);
 //! - Ladd: the traceless stress (gamma = 1 + lambda_shear), the trace of the stress (gamma = 1 +
 //!   lambda_bulk) and the kinetic (ghost) modes, which the operator relaxes fully (gamma = 0).
+//!
 //! The conserved moments (density, momentum) receive no noise: mass and momentum are conserved
 //! cell by cell to round-off. The ghost modes are thermalised too (Adhikari et al.), so the
 //! equipartition <rho u_a^2> = k_B T holds at every wavelength, not only for long waves.

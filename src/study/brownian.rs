@@ -17,11 +17,14 @@
 //! relation for it reads D_rel zeta_rel = k_B T, that is
 //!   D_p zeta_p (1 + a) / k_B T = 1,
 //! a statement of the fluctuation-dissipation theorem independent of how well the shell's drag is
-//! resolved. Stokes-Einstein with the finite-box correction predicts the same from the drag of a
-//! simple cubic array: D_SE = k_B T / (6 pi mu R K(c)), K of Sangani and Acrivos (1982) at the
-//! solid fraction c = (4/3) pi R^3 / L^3 (the series that gives Hasimoto's 1 - 2.837 R / L to
-//! first order); the ratio D_rel / D_SE carries the drag error of the resolved shell (about -5 %
-//! at R = 5, tests/coupling_drag.rs) besides the statistics.
+//! resolved. Stokes-Einstein with the finite-box correction predicts the diffusion of the
+//! particle in the frame of zero total momentum from the drag of a simple cubic array:
+//! D_SE = k_B T / (6 pi mu R K(c)), K of Sangani and Acrivos (1982) at the solid fraction
+//! c = (4/3) pi R^3 / L^3 (the series whose first order is Hasimoto's 1 - 2.837 R / L, the
+//! correction of Dunweg and Kremer 1993). With the settling drag of tests/gravity_settling.rs
+//! (terminal velocity 1.048 times the array's at R = 5, L = 17) the Einstein relation puts
+//! D_p / D_SE near 1.05 / (1 + a): the shell's drag error and the share a of the particle's own
+//! mass, which the series (for a massless particle) leaves out.
 //!
 //! The statistical error of D_p is estimated from the run itself by batch means: the run is cut
 //! into `batches` segments, D_p is fitted in each, and the standard error is their standard
@@ -72,11 +75,65 @@ pub struct BrownianResult {
     /// D_p zeta_p (1 + a) / kT: 1 by the Einstein relation.
     pub einstein_ratio: f64,
     pub einstein_ratio_err: f64,
-    /// D_rel / D_SE, Stokes-Einstein with the finite-box correction of Sangani and Acrivos.
+    /// D_p / D_SE, Stokes-Einstein with the finite-box correction of Sangani and Acrivos.
     pub stokes_einstein_ratio: f64,
     /// Solid fraction (4/3) pi R^3 / L^3.
     pub solid_fraction: f64,
     pub wall_seconds: f64,
+}
+
+impl BrownianCase {
+    /// A case for an L^3 box and radius R at k_B T, `steps` recorded steps: the MSD window from
+    /// three to six decay times of the box's slowest shear mode, L^2 / (4 pi^2 nu) at tau = 1,
+    /// shell density 2 and g = 1e-4 for the friction run. Refuses what cannot give a result:
+    /// boxes outside 8 to 64 cells, radii outside 2 to L/3, k_B T outside (0, 1e-3] (thermal
+    /// speeds past 0.03), fewer recorded steps than 10 batches of 10 windows each, or more than
+    /// 10^8.
+    pub fn for_box(
+        box_size: usize,
+        radius: f64,
+        steps: u64,
+        kt: f64,
+        seed: u32,
+    ) -> Result<Self, String> {
+        if !(8..=64).contains(&box_size) {
+            return Err(format!("box {box_size}: give 8 to 64 cells"));
+        }
+        if !(radius.is_finite() && radius >= 2.0 && radius <= box_size as f64 / 3.0) {
+            return Err(format!(
+                "radius {radius}: give 2 to L / 3 = {:.2} cells (a shell needs room in its box)",
+                box_size as f64 / 3.0
+            ));
+        }
+        if !(kt.is_finite() && kt > 0.0 && kt <= 1e-3) {
+            return Err(format!("kT {kt}: give a thermal energy in (0, 1e-3]"));
+        }
+        let nu = 1.0 / 6.0;
+        let box_time = (box_size * box_size) as f64 / (4.0 * PI * PI * nu);
+        let lo = (3.0 * box_time).ceil() as usize;
+        let hi = 2 * lo;
+        let batches = 10;
+        let least = (batches * 10 * hi) as u64;
+        if !(least..=100_000_000).contains(&steps) {
+            return Err(format!(
+                "steps {steps}: give {least} (10 batches of 10 fit windows of {hi} steps) to 10^8"
+            ));
+        }
+        Ok(BrownianCase {
+            box_size,
+            radius,
+            density: 2.0,
+            kt,
+            g: 1e-4,
+            friction_steps: 1500,
+            friction_settled: 500,
+            warmup: 500,
+            steps,
+            lags: (lo, hi),
+            batches,
+            seed,
+        })
+    }
 }
 
 fn scene(case: &BrownianCase, thermal: bool, steps: u64) -> String {
@@ -199,14 +256,13 @@ pub fn measure(case: &BrownianCase) -> Result<BrownianResult, String> {
         .map(|b| msd_slope(&x[b * per..(b + 1) * per], lo, hi))
         .collect();
     let mean = batch.iter().sum::<f64>() / batch.len() as f64;
-    let var = batch.iter().map(|d| (d - mean) * (d - mean)).sum::<f64>()
-        / (batch.len() as f64 - 1.0);
+    let var =
+        batch.iter().map(|d| (d - mean) * (d - mean)).sum::<f64>() / (batch.len() as f64 - 1.0);
     let d_p_err = (var / batch.len() as f64).sqrt();
     let einstein = zeta_p * (1.0 + mass_ratio) / case.kt;
     let c = 4.0 / 3.0 * PI * case.radius.powi(3) / (case.box_size as f64).powi(3);
     let mu = sim.plan().rho0 * sim.plan().collision.viscosity();
     let d_se = case.kt / (6.0 * PI * mu * case.radius * sangani_acrivos_k(c));
-    let d_rel = d_p * (1.0 + mass_ratio).powi(2);
     Ok(BrownianResult {
         zeta_p,
         mass_ratio,
@@ -214,7 +270,7 @@ pub fn measure(case: &BrownianCase) -> Result<BrownianResult, String> {
         d_p_err,
         einstein_ratio: d_p * einstein,
         einstein_ratio_err: d_p_err * einstein,
-        stokes_einstein_ratio: d_rel / d_se,
+        stokes_einstein_ratio: d_p / d_se,
         solid_fraction: c,
         wall_seconds: start.elapsed().as_secs_f64(),
     })
@@ -223,6 +279,28 @@ pub fn measure(case: &BrownianCase) -> Result<BrownianResult, String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn hostile_cases_are_refused() {
+        assert!(BrownianCase::for_box(16, 4.0, 100_000, 1e-4, 1).is_ok());
+        for (l, r, steps, kt) in [
+            (7, 2.0, 100_000, 1e-4),
+            (usize::MAX, 2.0, 100_000, 1e-4),
+            (16, 1.0, 100_000, 1e-4),
+            (16, 6.0, 100_000, 1e-4),
+            (16, f64::NAN, 100_000, 1e-4),
+            (16, 4.0, 100, 1e-4),
+            (16, 4.0, u64::MAX, 1e-4),
+            (16, 4.0, 100_000, 0.0),
+            (16, 4.0, 100_000, f64::INFINITY),
+            (16, 4.0, 100_000, 1.0),
+        ] {
+            assert!(
+                BrownianCase::for_box(l, r, steps, kt, 1).is_err(),
+                "{l} {r} {steps} {kt}"
+            );
+        }
+    }
 
     /// A straight trajectory x = v t has MSD |v|^2 tau^2, whose fitted slope over lags lo..hi is
     /// |v|^2 (lo + hi); a random walk of unit steps along x has MSD tau, D = 1/6.
