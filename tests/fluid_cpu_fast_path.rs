@@ -4,7 +4,9 @@
 //!
 //! Grids are chosen for the chunk boundaries (16 cells along x in f32, 8 in f64): rows shorter
 //! than a chunk (1, 2, and 13 in f32), rows with a partial tail (13 in f64, 17, 37), whole chunks
-//! only (32), and chunks that are entirely solid; every operator, with a body force, f64 and f32.
+//! only (32), and chunks that are entirely solid; every operator, with a body force, f64 and f32;
+//! and the thermal variant (every operator but MRT), whose lane-wise noise must equal the
+//! per-cell `fluctuations::add_noise` after the scalar collision.
 //!
 //! Tolerance: the chunked kernel performs the scalar operations of `collide.rs` in the same order
 //! per cell, so today the two agree to the bit. The bound, 8 ulps of the cell's largest output
@@ -17,8 +19,10 @@ use ciliasim::fluid::cpu::Real;
 use ciliasim::fluid::cpu::aligned::AlignedBuf;
 use ciliasim::fluid::cpu::collide::collide;
 use ciliasim::fluid::cpu::stream_collide::{
-    Stores, stream_collide, stream_collide_storing, uses_streaming_stores,
+    StepNoise, Stores, stream_collide, stream_collide_fluctuating, stream_collide_storing,
+    uses_streaming_stores,
 };
+use ciliasim::fluid::fluctuations::{NoiseModes, add_noise, step_key};
 use ciliasim::fluid::{Grid, Relaxation};
 use ciliasim::lattice::{C, Q, W};
 
@@ -70,7 +74,14 @@ fn operators() -> [Relaxation; 4] {
 }
 
 /// The per-cell formulation, written for obviousness.
-fn reference<T: Real>(grid: &Grid, solid: &[bool], src: &[T], dst: &mut [T], relax: &Relaxation) {
+fn reference<T: Real>(
+    grid: &Grid,
+    solid: &[bool],
+    src: &[T],
+    dst: &mut [T],
+    relax: &Relaxation,
+    noise: Option<&StepNoise>,
+) {
     let (nx, ny, nz) = (grid.nx as i64, grid.ny as i64, grid.nz as i64);
     let n = grid.cells();
     for z in 0..nz {
@@ -88,7 +99,12 @@ fn reference<T: Real>(grid: &Grid, solid: &[bool], src: &[T], dst: &mut [T], rel
                     let sz = (z - c[2]).rem_euclid(nz);
                     g[i] = src[i * n + (sx + nx * (sy + ny * sz)) as usize];
                 }
+                let drho = g.iter().fold(T::zero(), |s, v| s + *v);
                 collide(&mut g, relax, T::of(RHO0), FORCE.map(T::of));
+                if let Some(noise) = noise {
+                    let rho = T::of(RHO0) + drho;
+                    add_noise(&mut g, rho, T::of(noise.kt), &noise.modes, noise.key, cell);
+                }
                 for i in 0..Q {
                     dst[i * n + cell] = g[i];
                 }
@@ -110,19 +126,44 @@ fn check<T: Real>(size: [usize; 3], solid_fraction: f64, seed: u64) {
     // The destination starts with other random values, so that a write to a solid cell shows.
     let before = random_lattice::<T>(n, &mut rng);
     let eps = T::epsilon().as_f64();
-    for relax in operators() {
+    let thermal = operators().into_iter().filter_map(|relax| {
+        let noise = StepNoise {
+            kt: 1e-4,
+            modes: NoiseModes::of(&relax).ok()?,
+            key: step_key(5, seed),
+        };
+        Some((relax, Some(noise)))
+    });
+    let cases: Vec<_> = operators()
+        .into_iter()
+        .map(|r| (r, None))
+        .chain(thermal)
+        .collect();
+    for (relax, noise) in cases {
         let mut want = before.clone();
-        reference(&grid, &solid, &src, &mut want, &relax);
+        reference(&grid, &solid, &src, &mut want, &relax, noise.as_ref());
         let mut got = before.clone();
-        stream_collide(
-            &grid,
-            &solid,
-            &src,
-            &mut got,
-            &relax,
-            T::of(RHO0),
-            FORCE.map(T::of),
-        );
+        match &noise {
+            None => stream_collide(
+                &grid,
+                &solid,
+                &src,
+                &mut got,
+                &relax,
+                T::of(RHO0),
+                FORCE.map(T::of),
+            ),
+            Some(noise) => stream_collide_fluctuating(
+                &grid,
+                &solid,
+                &src,
+                &mut got,
+                &relax,
+                T::of(RHO0),
+                FORCE.map(T::of),
+                noise,
+            ),
+        }
         let mut worst = 0.0f64;
         for cell in 0..n {
             let scale = (0..Q)
@@ -144,8 +185,9 @@ fn check<T: Real>(size: [usize; 3], solid_fraction: f64, seed: u64) {
             }
         }
         eprintln!(
-            "{} {size:?} {relax:?}: largest difference {:.2} ulps of the cell scale",
+            "{} {size:?} {relax:?} (thermal: {}): largest difference {:.2} ulps of the cell scale",
             T::NAME,
+            noise.is_some(),
             worst / eps
         );
     }

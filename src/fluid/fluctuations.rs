@@ -128,15 +128,6 @@ pub fn step_key(seed: u32, step: u64) -> u32 {
 /// Odd multiplier that spreads the direction index over the hash's input.
 pub const DIRECTION_STRIDE: u32 = 0x632b_e5ab;
 
-/// The 19 raw draws of cell `cell` (its linear index modulo 2^32) in the step of `key`.
-#[inline(always)]
-pub fn cell_draws(key: u32, cell: u32) -> [u32; Q] {
-    let base = hash32(key ^ hash32(cell));
-    std::array::from_fn(|i| {
-        hash32(base.wrapping_add((i as u32 + 1).wrapping_mul(DIRECTION_STRIDE)))
-    })
-}
-
 /// sqrt(12): the scale that gives a uniform draw on (-1/2, 1/2) unit variance.
 pub const UNIFORM_SCALE: f64 = 3.464_101_615_137_754_6;
 
@@ -149,43 +140,85 @@ pub fn unit_draw<T: Real>(r: u32) -> T {
     T::of(centred) * T::of(UNIFORM_SCALE)
 }
 
-/// Adds the thermal noise of one cell to its post-collision deviations `g`, with `rho` the cell's
-/// density and `draws` its raw draws ([`cell_draws`]).
+/// Adds the thermal noise of cell `cell` in the step of `key` to its post-collision deviations
+/// `g`, with `rho` the cell's density.
 #[inline(always)]
-pub fn add_noise<T: Real>(g: &mut [T; Q], rho: T, kt: T, modes: &NoiseModes, draws: &[u32; Q]) {
-    let z: [T; Q] = std::array::from_fn(|i| unit_draw(draws[i]));
+pub fn add_noise<T: Real>(
+    g: &mut [T; Q],
+    rho: T,
+    kt: T,
+    modes: &NoiseModes,
+    key: u32,
+    cell: usize,
+) {
+    let mut lanes: [[T; 1]; Q] = std::array::from_fn(|i| [g[i]]);
+    add_noise_lanes(&mut lanes, &[rho], kt, modes, key, cell);
+    for i in 0..Q {
+        g[i] = lanes[i][0];
+    }
+}
+
+/// [`add_noise`] for `L` consecutive cells from `cell0` at once, population-major (`g[i][l]`),
+/// in loops over lanes that the compiler vectorises. Every lane performs exactly the operations
+/// of the one-lane case, so the noise is the same to the bit whatever `L`.
+#[inline(always)]
+pub fn add_noise_lanes<T: Real, const L: usize>(
+    g: &mut [[T; L]; Q],
+    rho: &[T; L],
+    kt: T,
+    modes: &NoiseModes,
+    key: u32,
+    cell0: usize,
+) {
+    // Cell indices enter the hash modulo 2^32 (a lattice of more cells would not fit a GPU
+    // buffer's 32-bit index either).
+    let base: [u32; L] = std::array::from_fn(|l| hash32(key ^ hash32((cell0 + l) as u32)));
+    let z: [[T; L]; Q] = std::array::from_fn(|i| {
+        let offset = (i as u32 + 1).wrapping_mul(DIRECTION_STRIDE);
+        std::array::from_fn(|l| unit_draw(hash32(base[l].wrapping_add(offset))))
+    });
     let sw: [T; Q] = std::array::from_fn(|i| T::of(W[i].sqrt()));
     let cf = |i: usize, a: usize| T::of(C[i][a] as f64);
     // Components of z along the conserved modes: density and momentum.
-    let mut s0 = T::zero();
-    let mut s1 = [T::zero(); 3];
+    let mut s0 = [T::zero(); L];
+    let mut s1 = [[T::zero(); L]; 3];
     for i in 0..Q {
-        s0 = s0 + sw[i] * z[i];
+        for l in 0..L {
+            s0[l] = s0[l] + sw[i] * z[i][l];
+        }
         for (a, s) in s1.iter_mut().enumerate() {
-            *s = *s + sw[i] * cf(i, a) * z[i];
+            let w = sw[i] * cf(i, a);
+            for l in 0..L {
+                s[l] = s[l] + w * z[i][l];
+            }
         }
     }
     let three = T::of(3.0);
-    let amp = (three * rho * kt).sqrt();
-    let conserved = |i: usize, s0: T, s1: [T; 3]| {
-        sw[i] * (s0 + three * (cf(i, 0) * s1[0] + cf(i, 1) * s1[1] + cf(i, 2) * s1[2]))
+    let amp: [T; L] = std::array::from_fn(|l| (three * rho[l] * kt).sqrt());
+    // 3 c_i . s1, the momentum part of direction i before its factor sqrt(w_i).
+    let momentum = |i: usize, l: usize| {
+        three * (cf(i, 0) * s1[0][l] + cf(i, 1) * s1[1][l] + cf(i, 2) * s1[2][l])
     };
     match *modes {
         NoiseModes::TwoRate { even, odd } => {
             let (even, odd) = (T::of(even), T::of(odd));
             let half = T::of(0.5);
-            let mut xi = [T::zero(); Q];
+            let mut xi = [[T::zero(); L]; Q];
             for (i, x) in xi.iter_mut().enumerate() {
                 let o = OPPOSITE[i];
-                let ze = half * (z[i] + z[o]);
-                let zo = half * (z[i] - z[o]);
-                // The density component is even, the momentum components odd.
-                let pe = ze - sw[i] * s0;
-                let po = zo - conserved(i, T::zero(), s1);
-                *x = amp * sw[i] * (even * pe + odd * po);
+                for l in 0..L {
+                    let ze = half * (z[i][l] + z[o][l]);
+                    let zo = half * (z[i][l] - z[o][l]);
+                    // The density component is even, the momentum components odd.
+                    let pe = ze - sw[i] * s0[l];
+                    let po = zo - sw[i] * momentum(i, l);
+                    x[l] = amp[l] * sw[i] * (even * pe + odd * po);
+                }
             }
             for i in 0..Q {
-                g[i] = g[i] + xi[i];
+                for l in 0..L {
+                    g[i][l] = g[i][l] + xi[i][l];
+                }
             }
         }
         NoiseModes::Ladd { shear, bulk } => {
@@ -197,29 +230,40 @@ pub fn add_noise<T: Real>(g: &mut [T; Q], rho: T, kt: T, modes: &NoiseModes, dra
                 let d = if a == b { T::of(1.0 / 3.0) } else { T::zero() };
                 cf(i, a) * cf(i, b) - d
             };
-            let mut s2 = [T::zero(); 6];
+            let mut s2 = [[T::zero(); L]; 6];
             for i in 0..Q {
                 for (k, p) in pairs.iter().enumerate() {
-                    s2[k] = s2[k] + sw[i] * hab(i, *p) * z[i];
+                    let w = sw[i] * hab(i, *p);
+                    for l in 0..L {
+                        s2[k][l] = s2[k][l] + w * z[i][l];
+                    }
                 }
             }
-            let trace = s2[0] + s2[1] + s2[2];
+            let trace: [T; L] = std::array::from_fn(|l| s2[0][l] + s2[1][l] + s2[2][l]);
             let two = T::of(2.0);
             for i in 0..Q {
                 // Projection onto the stress modes: sqrt(w_i) sum_ab H_ab,i S_ab / (2 c_s^4),
                 // each off-diagonal pair counted twice; onto their trace c^2 - 1:
                 // sqrt(w_i) (c_i^2 - 1) tr S / (6 c_s^4).
-                let mut h = T::zero();
-                for (k, p) in pairs.iter().enumerate() {
-                    let m = if p.0 == p.1 { T::one() } else { two };
-                    h = h + m * hab(i, *p) * s2[k];
-                }
-                let stress = sw[i] * T::of(4.5) * h;
                 let c2 = cf(i, 0) * cf(i, 0) + cf(i, 1) * cf(i, 1) + cf(i, 2) * cf(i, 2);
-                let trace_part = sw[i] * (c2 - T::one()) * trace * T::of(1.5);
-                let ghost = z[i] - conserved(i, s0, s1) - stress;
-                g[i] = g[i]
-                    + amp * sw[i] * (ghost + shear * (stress - trace_part) + bulk * trace_part);
+                let coef: [T; 6] = std::array::from_fn(|k| {
+                    let p = pairs[k];
+                    let m = if p.0 == p.1 { T::one() } else { two };
+                    m * hab(i, p)
+                });
+                for l in 0..L {
+                    let mut h = T::zero();
+                    for k in 0..6 {
+                        h = h + coef[k] * s2[k][l];
+                    }
+                    let stress = sw[i] * T::of(4.5) * h;
+                    let trace_part = sw[i] * (c2 - T::one()) * trace[l] * T::of(1.5);
+                    let ghost = z[i][l] - sw[i] * (s0[l] + momentum(i, l)) - stress;
+                    g[i][l] = g[i][l]
+                        + amp[l]
+                            * sw[i]
+                            * (ghost + shear * (stress - trace_part) + bulk * trace_part);
+                }
             }
         }
     }
@@ -244,9 +288,9 @@ mod tests {
             },
         ];
         for modes in ops {
-            for cell in 0..200u32 {
+            for cell in 0..200 {
                 let mut g = [0.0f64; Q];
-                add_noise(&mut g, 1.0, 1e-4, &modes, &cell_draws(step_key(7, 3), cell));
+                add_noise(&mut g, 1.0, 1e-4, &modes, step_key(7, 3), cell);
                 let (drho, j) = moments(&g);
                 // The noise per population is about sqrt(3e-4 / 18) = 4e-3; f64 round-off on a
                 // sum of 19 such terms is below 1e-17.
@@ -301,13 +345,7 @@ mod tests {
             for step in 0..(n + 100) {
                 collide(&mut g, &relax, 1.0, [0.0; 3]);
                 let (drho, _) = moments(&g);
-                add_noise(
-                    &mut g,
-                    1.0 + drho,
-                    kt,
-                    &modes,
-                    &cell_draws(step_key(1, step), 0),
-                );
+                add_noise(&mut g, 1.0 + drho, kt, &modes, step_key(1, step), 0);
                 if step >= 100 {
                     for i in 0..Q {
                         sum2[i] += g[i] * g[i];

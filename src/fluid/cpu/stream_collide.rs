@@ -19,7 +19,7 @@ use super::collide::Relaxation;
 use super::collide_lanes::{Chunk, ChunkCollision, Ladd, Mrt, TwoRate};
 use super::{Real, SharedMut};
 use crate::fluid::Grid;
-use crate::fluid::fluctuations::{NoiseModes, add_noise, cell_draws};
+use crate::fluid::fluctuations::{NoiseModes, add_noise_lanes};
 use crate::lattice::{C, Q};
 use rayon::prelude::*;
 
@@ -200,9 +200,8 @@ fn with_noise<T: Real, K: ChunkCollision<T>>(
     }
 }
 
-/// An operator followed by the thermal noise of each lane's cell. The noise is added cell by
-/// cell with the scalar `fluctuations::add_noise`, so the chunked path and a per-cell one add the
-/// same values.
+/// An operator followed by the thermal noise of each lane's cell, added lane-wise by
+/// `fluctuations::add_noise_lanes`, whose lanes do the operations of its per-cell case.
 struct Thermal<T, K> {
     inner: K,
     kt: T,
@@ -214,23 +213,16 @@ struct Thermal<T, K> {
 impl<T: Real, K: ChunkCollision<T>> ChunkCollision<T> for Thermal<T, K> {
     #[inline(always)]
     fn apply<const L: usize>(&self, g: &mut Chunk<T, L>, cell0: usize) {
+        // The density as the kernels form it: rho_0 + the sum of the deviations.
         let mut drho = [T::zero(); L];
         for gi in g.iter() {
             for l in 0..L {
                 drho[l] = drho[l] + gi[l];
             }
         }
+        let rho: [T; L] = std::array::from_fn(|l| self.rho0 + drho[l]);
         self.inner.apply(g, cell0);
-        for (l, d) in drho.iter().enumerate() {
-            let mut cell: [T; Q] = std::array::from_fn(|i| g[i][l]);
-            // Cell indices enter the hash modulo 2^32 (lattices of more cells do not fit a GPU
-            // buffer's index either).
-            let draws = cell_draws(self.key, (cell0 + l) as u32);
-            add_noise(&mut cell, self.rho0 + *d, self.kt, &self.modes, &draws);
-            for i in 0..Q {
-                g[i][l] = cell[i];
-            }
-        }
+        add_noise_lanes(g, &rho, self.kt, &self.modes, self.key, cell0);
     }
 }
 
