@@ -210,3 +210,53 @@ fn mrt_cannot_be_thermalised() {
         .expect_err("MRT has no thermal noise");
     assert!(err.to_string().contains("mrt"), "{err}");
 }
+
+/// Through the stepper: a thermal scene checkpointed at step 10 and resumed in a new simulation
+/// reaches step 20 with the populations of the uninterrupted run, to the bit (the restore hands
+/// the backend the checkpoint's step, which keys the draws).
+#[test]
+fn a_thermal_run_resumed_from_its_checkpoint_continues_to_the_bit() {
+    use ciliasim::scene::plan::BackendChoice;
+    use ciliasim::scene::{Plan, SceneSource};
+    use ciliasim::sim::{Simulation, open_backend};
+    let text = r#"
+[domain]
+size = [8, 10, 6]
+[fluid]
+tau = 0.9
+collision = "bgk"
+kt = 1e-4
+noise_seed = 77
+[run]
+steps = 20
+backend = "cpu"
+[output]
+every = 0
+"#;
+    let src = SceneSource::parse(text, "thermal.toml").expect("parses");
+    let plan = Plan::from_scene(&src).expect("valid");
+    let open = || {
+        Simulation::new(
+            plan.clone(),
+            open_backend(&plan, BackendChoice::Cpu).expect("backend"),
+        )
+        .expect("builds")
+    };
+    let mut straight = open();
+    for _ in 0..20 {
+        straight.step().expect("step");
+    }
+    let mut first = open();
+    for _ in 0..10 {
+        first.step().expect("step");
+    }
+    let ck = first.checked_checkpoint(text).expect("a checkpoint");
+    let mut resumed = open();
+    resumed.restore(&ck, text).expect("restores");
+    for _ in 0..10 {
+        resumed.step().expect("step");
+    }
+    let a = straight.fluid_mut().populations().expect("populations");
+    let b = resumed.fluid_mut().populations().expect("populations");
+    assert_eq!(a, b, "the resumed run drew other noise");
+}

@@ -21,10 +21,10 @@
 //! particle in the frame of zero total momentum from the drag of a simple cubic array:
 //! D_SE = k_B T / (6 pi mu R K(c)), K of Sangani and Acrivos (1982) at the solid fraction
 //! c = (4/3) pi R^3 / L^3 (the series whose first order is Hasimoto's 1 - 2.837 R / L, the
-//! correction of Dunweg and Kremer 1993). With the settling drag of tests/gravity_settling.rs
-//! (terminal velocity 1.048 times the array's at R = 5, L = 17) the Einstein relation puts
-//! D_p / D_SE near 1.05 / (1 + a): the shell's drag error and the share a of the particle's own
-//! mass, which the series (for a massless particle) leaves out.
+//! correction of Dunweg and Kremer 1993). That comparison carries, besides the statistics, the
+//! resolved shell's drag error (its settling velocity is 1.048 times the array's at R = 5,
+//! L = 17, tests/gravity_settling.rs) and terms of the order of the particle's mass share a,
+//! which the series, for a particle of negligible mass, leaves out: both some 5 to 10 % here.
 //!
 //! The statistical error of D_p is estimated from the run itself by batch means: the run is cut
 //! into `batches` segments, D_p is fitted in each, and the standard error is their standard
