@@ -19,8 +19,7 @@ use ciliasim::fluid::cpu::Real;
 use ciliasim::fluid::cpu::aligned::AlignedBuf;
 use ciliasim::fluid::cpu::collide::collide;
 use ciliasim::fluid::cpu::stream_collide::{
-    StepNoise, Stores, stream_collide, stream_collide_fluctuating, stream_collide_storing,
-    uses_streaming_stores,
+    StepNoise, Stores, stream_collide_storing, stream_collide_with_noise, uses_streaming_stores,
 };
 use ciliasim::fluid::fluctuations::{NoiseModes, add_noise, step_key};
 use ciliasim::fluid::{Grid, Relaxation};
@@ -143,27 +142,16 @@ fn check<T: Real>(size: [usize; 3], solid_fraction: f64, seed: u64) {
         let mut want = before.clone();
         reference(&grid, &solid, &src, &mut want, &relax, noise.as_ref());
         let mut got = before.clone();
-        match &noise {
-            None => stream_collide(
-                &grid,
-                &solid,
-                &src,
-                &mut got,
-                &relax,
-                T::of(RHO0),
-                FORCE.map(T::of),
-            ),
-            Some(noise) => stream_collide_fluctuating(
-                &grid,
-                &solid,
-                &src,
-                &mut got,
-                &relax,
-                T::of(RHO0),
-                FORCE.map(T::of),
-                noise,
-            ),
-        }
+        stream_collide_with_noise(
+            &grid,
+            &solid,
+            &src,
+            &mut got,
+            &relax,
+            T::of(RHO0),
+            FORCE.map(T::of),
+            noise.as_ref(),
+        );
         let mut worst = 0.0f64;
         for cell in 0..n {
             let scale = (0..Q)

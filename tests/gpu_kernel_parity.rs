@@ -225,8 +225,15 @@ fn thermal_stream_collide_matches_its_cpu_twin() {
             key: step_key(thermal.seed, step),
         };
         let mut want = g.clone();
-        stream_collide::stream_collide_fluctuating(
-            &grid, &solid, &g, &mut want, &relax, RHO0, FORCE, &noise,
+        stream_collide::stream_collide_with_noise(
+            &grid,
+            &solid,
+            &g,
+            &mut want,
+            &relax,
+            RHO0,
+            FORCE,
+            Some(&noise),
         );
         let mut plain = g.clone();
         stream_collide::stream_collide(&grid, &solid, &g, &mut plain, &relax, RHO0, FORCE);

@@ -263,34 +263,23 @@ impl<T: Real> FluidSolver for CpuFluid<T> {
                 T::of(self.rho0),
             );
         }
-        match self.fluctuations {
-            None => stream_collide::stream_collide(
-                &self.grid,
-                &self.solid,
-                &self.current,
-                &mut self.next,
-                &self.relaxation,
-                T::of(self.rho0),
-                self.body_force.map(T::of),
-            ),
-            Some((f, modes)) => {
-                let noise = stream_collide::StepNoise {
-                    kt: f.kt,
-                    modes,
-                    key: step_key(f.seed, self.noise_step),
-                };
-                stream_collide::stream_collide_fluctuating(
-                    &self.grid,
-                    &self.solid,
-                    &self.current,
-                    &mut self.next,
-                    &self.relaxation,
-                    T::of(self.rho0),
-                    self.body_force.map(T::of),
-                    &noise,
-                )
-            }
-        }
+        let noise = self
+            .fluctuations
+            .map(|(f, modes)| stream_collide::StepNoise {
+                kt: f.kt,
+                modes,
+                key: step_key(f.seed, self.noise_step),
+            });
+        stream_collide::stream_collide_with_noise(
+            &self.grid,
+            &self.solid,
+            &self.current,
+            &mut self.next,
+            &self.relaxation,
+            T::of(self.rho0),
+            self.body_force.map(T::of),
+            noise.as_ref(),
+        );
         self.noise_step += 1;
         std::mem::swap(&mut self.current, &mut self.next);
         Ok(())

@@ -67,7 +67,7 @@ pub fn stream_collide_storing<T: Real>(
     stream_collide_full(grid, solid, src, dst, relax, rho0, force, stores, None);
 }
 
-/// The thermal noise of one step for [`stream_collide_fluctuating`]: k_B T, the amplitudes of
+/// The thermal noise of one step for [`stream_collide_with_noise`]: k_B T, the amplitudes of
 /// the operator's modes and the step's key (`fluctuations::step_key`).
 #[derive(Clone, Copy, Debug)]
 pub struct StepNoise {
@@ -76,13 +76,13 @@ pub struct StepNoise {
     pub key: u32,
 }
 
-/// [`stream_collide`] with thermal noise added to every fluid cell after its collision
-/// (`fluctuations::add_noise`, with the cell's pre-collision density).
+/// [`stream_collide`], with thermal noise added to every fluid cell after its collision when
+/// `noise` is given (`fluctuations::add_noise`, with the cell's pre-collision density).
 #[expect(
     clippy::too_many_arguments,
     reason = "the kernel's inputs as in `stream_collide`, and the step's noise"
 )]
-pub fn stream_collide_fluctuating<T: Real>(
+pub fn stream_collide_with_noise<T: Real>(
     grid: &Grid,
     solid: &[bool],
     src: &[T],
@@ -90,7 +90,7 @@ pub fn stream_collide_fluctuating<T: Real>(
     relax: &Relaxation,
     rho0: T,
     force: [T; 3],
-    noise: &StepNoise,
+    noise: Option<&StepNoise>,
 ) {
     stream_collide_full(
         grid,
@@ -101,7 +101,7 @@ pub fn stream_collide_fluctuating<T: Real>(
         rho0,
         force,
         Stores::Auto,
-        Some(noise),
+        noise,
     );
 }
 
