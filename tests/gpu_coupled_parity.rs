@@ -115,3 +115,70 @@ fn a_coupled_run_on_the_gpu_matches_the_cpu_run_after_a_beat() {
         "particle centres differ by {worst_center:e}"
     );
 }
+
+/// A free particle settling under gravity through a thermal fluid, in a fully periodic box: the
+/// gravity balance (a body force re-set on the backend as the covered cells change) and the
+/// thermal draws of every coupled step reach the GPU as they reach the CPU. The thermal speed
+/// sqrt(kT / rho) = 3e-3 is larger than the settling speed, so a step drawn with a wrong key, or
+/// a balance not applied, would move the particle by 1e-3 cells and the flow by the thermal speed.
+#[test]
+fn a_thermal_settling_particle_on_the_gpu_matches_the_cpu_run() {
+    if gpu_support::gpu_or_skip("a_thermal_settling_particle_on_the_gpu_matches_the_cpu_run")
+        .is_none()
+    {
+        return;
+    }
+    let scene = r#"
+[domain]
+size = [16, 16, 16]
+periodic = ["x", "y", "z"]
+[fluid]
+precision = "f32"
+kt = 1e-5
+noise_seed = 21
+[[particle]]
+center = [8.3, 8.6, 7.9]
+radius = 4.0
+density = 2.0
+[gravity]
+g = [0.0, -1e-4, 0.0]
+[run]
+steps = 300
+[output]
+every = 0
+"#;
+    let plan = Plan::from_scene(&SceneSource::parse(scene, "thermal_parity.toml").expect("parses"))
+        .expect("valid");
+    let cpu = run(&plan, BackendChoice::Cpu);
+    let gpu = run(&plan, BackendChoice::Gpu);
+    let umax = cpu
+        .velocity
+        .iter()
+        .flatten()
+        .fold(0.0f64, |m, v| m.max(v.abs()));
+    let worst_u = cpu
+        .velocity
+        .iter()
+        .flatten()
+        .zip(gpu.velocity.iter().flatten())
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0f64, f64::max);
+    let worst_center = (0..3)
+        .map(|a| (cpu.center[a] - gpu.center[a]).abs())
+        .fold(0.0f64, f64::max);
+    println!(
+        "after {} steps: velocity {worst_u:.2e} of max|u| {umax:.2e}, particle centre \
+         {worst_center:.2e}; {} node changes on the CPU, {} on the GPU",
+        plan.steps, cpu.covered_changes, gpu.covered_changes
+    );
+    // The same bounds as the beating cilium's above, for the same reason: f32 sums in another
+    // order, fed back through the body for 300 steps.
+    assert!(
+        worst_u <= 1e-4 * umax,
+        "worst velocity difference {worst_u:e} against max|u| {umax:e}"
+    );
+    assert!(
+        worst_center < 1e-5,
+        "particle centres differ by {worst_center:e}"
+    );
+}
