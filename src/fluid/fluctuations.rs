@@ -135,9 +135,10 @@ pub const UNIFORM_SCALE: f64 = 3.464_101_615_137_754_6;
 /// bits, exact in f32, times sqrt(12).
 #[inline(always)]
 pub fn unit_draw<T: Real>(r: u32) -> T {
-    let k = (r >> 9) as f64;
-    let centred = (2.0 * k + 1.0) / 16_777_216.0 - 0.5;
-    T::of(centred) * T::of(UNIFORM_SCALE)
+    // Every operation is exact in f32: 2k + 1 < 2^24, a power of two, and a difference of two
+    // multiples of 2^-24 below 1.
+    let odd = T::of_u24(((r >> 9) << 1) | 1);
+    (odd * T::of(1.0 / 16_777_216.0) - T::of(0.5)) * T::of(UNIFORM_SCALE)
 }
 
 /// Adds the thermal noise of cell `cell` in the step of `key` to its post-collision deviations
@@ -172,12 +173,23 @@ pub fn add_noise_lanes<T: Real, const L: usize>(
 ) {
     // Cell indices enter the hash modulo 2^32 (a lattice of more cells would not fit a GPU
     // buffer's 32-bit index either).
-    let base: [u32; L] = std::array::from_fn(|l| hash32(key ^ hash32((cell0 + l) as u32)));
-    let z: [[T; L]; Q] = std::array::from_fn(|i| {
+    // Plain loops rather than `array::from_fn`, whose closures were left uninlined and kept the
+    // draws from vectorising (12 % of a thermal step in one call).
+    let mut base = [0u32; L];
+    for (l, b) in base.iter_mut().enumerate() {
+        *b = hash32(key ^ hash32((cell0 + l) as u32));
+    }
+    let mut z = [[T::zero(); L]; Q];
+    for (i, zi) in z.iter_mut().enumerate() {
         let offset = (i as u32 + 1).wrapping_mul(DIRECTION_STRIDE);
-        std::array::from_fn(|l| unit_draw(hash32(base[l].wrapping_add(offset))))
-    });
-    let sw: [T; Q] = std::array::from_fn(|i| T::of(W[i].sqrt()));
+        for l in 0..L {
+            zi[l] = unit_draw(hash32(base[l].wrapping_add(offset)));
+        }
+    }
+    let mut sw = [T::zero(); Q];
+    for (i, w) in sw.iter_mut().enumerate() {
+        *w = T::of(W[i].sqrt());
+    }
     let cf = |i: usize, a: usize| T::of(C[i][a] as f64);
     // Components of z along the conserved modes: density and momentum.
     let mut s0 = [T::zero(); L];
@@ -194,7 +206,10 @@ pub fn add_noise_lanes<T: Real, const L: usize>(
         }
     }
     let three = T::of(3.0);
-    let amp: [T; L] = std::array::from_fn(|l| (three * rho[l] * kt).sqrt());
+    let mut amp = [T::zero(); L];
+    for l in 0..L {
+        amp[l] = (three * rho[l] * kt).sqrt();
+    }
     // 3 c_i . s1, the momentum part of direction i before its factor sqrt(w_i).
     let momentum = |i: usize, l: usize| {
         three * (cf(i, 0) * s1[0][l] + cf(i, 1) * s1[1][l] + cf(i, 2) * s1[2][l])
@@ -239,18 +254,22 @@ pub fn add_noise_lanes<T: Real, const L: usize>(
                     }
                 }
             }
-            let trace: [T; L] = std::array::from_fn(|l| s2[0][l] + s2[1][l] + s2[2][l]);
+            let mut trace = [T::zero(); L];
+            for l in 0..L {
+                trace[l] = s2[0][l] + s2[1][l] + s2[2][l];
+            }
             let two = T::of(2.0);
             for i in 0..Q {
                 // Projection onto the stress modes: sqrt(w_i) sum_ab H_ab,i S_ab / (2 c_s^4),
                 // each off-diagonal pair counted twice; onto their trace c^2 - 1:
                 // sqrt(w_i) (c_i^2 - 1) tr S / (6 c_s^4).
                 let c2 = cf(i, 0) * cf(i, 0) + cf(i, 1) * cf(i, 1) + cf(i, 2) * cf(i, 2);
-                let coef: [T; 6] = std::array::from_fn(|k| {
+                let mut coef = [T::zero(); 6];
+                for (k, c) in coef.iter_mut().enumerate() {
                     let p = pairs[k];
                     let m = if p.0 == p.1 { T::one() } else { two };
-                    m * hab(i, p)
-                });
+                    *c = m * hab(i, p);
+                }
                 for l in 0..L {
                     let mut h = T::zero();
                     for k in 0..6 {

@@ -30,6 +30,8 @@ pub trait Real: num_traits::Float + Send + Sync + Default + std::fmt::Debug + 's
     const NAME: &'static str;
     fn of(x: f64) -> Self;
     fn as_f64(self) -> f64;
+    /// An integer below 2^24, exactly (without a detour through f64, for vectorised loops).
+    fn of_u24(x: u32) -> Self;
 }
 
 impl Real for f32 {
@@ -42,6 +44,10 @@ impl Real for f32 {
     fn as_f64(self) -> f64 {
         self as f64
     }
+    #[inline(always)]
+    fn of_u24(x: u32) -> Self {
+        x as f32
+    }
 }
 
 impl Real for f64 {
@@ -53,6 +59,10 @@ impl Real for f64 {
     #[inline(always)]
     fn as_f64(self) -> f64 {
         self
+    }
+    #[inline(always)]
+    fn of_u24(x: u32) -> Self {
+        x as f64
     }
 }
 

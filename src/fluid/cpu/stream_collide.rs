@@ -220,7 +220,10 @@ impl<T: Real, K: ChunkCollision<T>> ChunkCollision<T> for Thermal<T, K> {
                 drho[l] = drho[l] + gi[l];
             }
         }
-        let rho: [T; L] = std::array::from_fn(|l| self.rho0 + drho[l]);
+        let mut rho = [T::zero(); L];
+        for l in 0..L {
+            rho[l] = self.rho0 + drho[l];
+        }
         self.inner.apply(g, cell0);
         add_noise_lanes(g, &rho, self.kt, &self.modes, self.key, cell0);
     }
