@@ -327,6 +327,14 @@ fn check(scene: Option<PathBuf>) -> Result<()> {
         plan.collision.tau(),
         plan.collision.viscosity()
     );
+    if let Some(f) = &plan.fluctuations {
+        println!(
+            "thermal    kT = {:e}, seed {}: thermal speed sqrt(kT / rho0) = {:.3e} cells/step",
+            f.kt,
+            f.seed,
+            (f.kt / plan.rho0).sqrt()
+        );
+    }
     println!("obstacles  {}", plan.shapes.len());
     if let Some(b) = &plan.bodies {
         if let Some((spec, pattern)) = &b.cilia {
@@ -448,6 +456,16 @@ fn print_scales(plan: &Plan) {
         format!("{:.6}", sc.viscosity_lattice),
         format!("{:.4e} m^2/s", u.viscosity_to_si(sc.viscosity_lattice)),
     );
+    if let Some(f) = &plan.fluctuations {
+        // Energy is force times length.
+        let joules = f.kt * u.force_to_si(1.0) * u.length_to_si(1.0);
+        const BOLTZMANN: f64 = 1.380_649e-23;
+        row(
+            "thermal kT",
+            format!("{:e}", f.kt),
+            format!("{joules:.4e} J, k_B T at T = {:.4e} K", joules / BOLTZMANN),
+        );
+    }
     if let Some(a) = plan.bodies.as_ref().and_then(|b| b.actuation.as_ref()) {
         let per_step = a.angular_frequency() / (2.0 * std::f64::consts::PI);
         row(

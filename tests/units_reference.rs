@@ -100,3 +100,25 @@ fn check_prints_the_physical_scales_beside_the_lattice_ones() {
         assert!(text.contains(expected), "missing {expected:?} in\n{text}");
     }
 }
+
+/// With thermal fluctuations `check` gives k_B T in SI: the energy scale is the force scale
+/// times the cell size, 3.6e-8 N x 1e-6 m = 3.6e-14 J, so kT = 1e-4 is 3.6e-18 J, the thermal
+/// energy of 3.6e-18 / 1.380649e-23 = 2.6075e5 K (a lattice this coarse is hot at kT = 1e-4).
+#[test]
+fn check_prints_the_thermal_energy_in_si() {
+    let dir = tempfile::tempdir().expect("a temporary folder");
+    let scene = dir.path().join("thermal.toml");
+    std::fs::write(&scene, SCENE.replace("tau = 1.0", "tau = 1.0\nkt = 1e-4"))
+        .expect("the scene is written");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_ciliasim"))
+        .arg("check")
+        .arg(&scene)
+        .current_dir(dir.path())
+        .output()
+        .expect("ciliasim runs");
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{text}");
+    for expected in ["kT = 1e-4, seed 1", "3.6000e-18 J, k_B T at T = 2.6075e5 K"] {
+        assert!(text.contains(expected), "missing {expected:?} in\n{text}");
+    }
+}
