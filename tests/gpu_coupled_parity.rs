@@ -59,17 +59,9 @@ fn run(plan: &Plan, choice: BackendChoice) -> Outcome {
     }
 }
 
-#[test]
-fn a_coupled_run_on_the_gpu_matches_the_cpu_run_after_a_beat() {
-    if gpu_support::gpu_or_skip("a_coupled_run_on_the_gpu_matches_the_cpu_run_after_a_beat")
-        .is_none()
-    {
-        return;
-    }
-    let plan = Plan::from_scene(&SceneSource::parse(SCENE, "parity.toml").expect("parses"))
-        .expect("valid");
-    let cpu = run(&plan, BackendChoice::Cpu);
-    let gpu = run(&plan, BackendChoice::Gpu);
+/// The largest fluid speed of the CPU run, and the largest differences of the two runs' fluid
+/// velocities and particle centres.
+fn differences(cpu: &Outcome, gpu: &Outcome) -> (f64, f64, f64) {
     let umax = cpu
         .velocity
         .iter()
@@ -82,14 +74,29 @@ fn a_coupled_run_on_the_gpu_matches_the_cpu_run_after_a_beat() {
         .zip(gpu.velocity.iter().flatten())
         .map(|(a, b)| (a - b).abs())
         .fold(0.0f64, f64::max);
+    let worst_center = (0..3)
+        .map(|a| (cpu.center[a] - gpu.center[a]).abs())
+        .fold(0.0f64, f64::max);
+    (umax, worst_u, worst_center)
+}
+
+#[test]
+fn a_coupled_run_on_the_gpu_matches_the_cpu_run_after_a_beat() {
+    if gpu_support::gpu_or_skip("a_coupled_run_on_the_gpu_matches_the_cpu_run_after_a_beat")
+        .is_none()
+    {
+        return;
+    }
+    let plan = Plan::from_scene(&SceneSource::parse(SCENE, "parity.toml").expect("parses"))
+        .expect("valid");
+    let cpu = run(&plan, BackendChoice::Cpu);
+    let gpu = run(&plan, BackendChoice::Gpu);
+    let (umax, worst_u, worst_center) = differences(&cpu, &gpu);
     let worst_tip = cpu
         .tip
         .iter()
         .zip(&gpu.tip)
         .map(|(a, b)| (a - b).abs())
-        .fold(0.0f64, f64::max);
-    let worst_center = (0..3)
-        .map(|a| (cpu.center[a] - gpu.center[a]).abs())
         .fold(0.0f64, f64::max);
     println!(
         "after {} steps: velocity {worst_u:.2e} of max|u| {umax:.2e}, tip {worst_tip:.2e}, \
@@ -151,21 +158,7 @@ every = 0
         .expect("valid");
     let cpu = run(&plan, BackendChoice::Cpu);
     let gpu = run(&plan, BackendChoice::Gpu);
-    let umax = cpu
-        .velocity
-        .iter()
-        .flatten()
-        .fold(0.0f64, |m, v| m.max(v.abs()));
-    let worst_u = cpu
-        .velocity
-        .iter()
-        .flatten()
-        .zip(gpu.velocity.iter().flatten())
-        .map(|(a, b)| (a - b).abs())
-        .fold(0.0f64, f64::max);
-    let worst_center = (0..3)
-        .map(|a| (cpu.center[a] - gpu.center[a]).abs())
-        .fold(0.0f64, f64::max);
+    let (umax, worst_u, worst_center) = differences(&cpu, &gpu);
     println!(
         "after {} steps: velocity {worst_u:.2e} of max|u| {umax:.2e}, particle centre \
          {worst_center:.2e}; {} node changes on the CPU, {} on the GPU",

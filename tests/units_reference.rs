@@ -76,19 +76,25 @@ fn the_default_reference_is_the_first_particle_radius_at_ten_micrometres_of_wate
     assert!(close(sc.units.density, 1260.0));
 }
 
-#[test]
-fn check_prints_the_physical_scales_beside_the_lattice_ones() {
+/// What `ciliasim check` prints for a scene of this text (which it must accept).
+fn check_output(scene_text: &str) -> String {
     let dir = tempfile::tempdir().expect("a temporary folder");
     let scene = dir.path().join("units.toml");
-    std::fs::write(&scene, SCENE).expect("the scene is written");
+    std::fs::write(&scene, scene_text).expect("the scene is written");
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_ciliasim"))
         .arg("check")
         .arg(&scene)
         .current_dir(dir.path())
         .output()
         .expect("ciliasim runs");
-    let text = String::from_utf8_lossy(&out.stdout);
+    let text = String::from_utf8_lossy(&out.stdout).into_owned();
     assert!(out.status.success(), "{text}");
+    text
+}
+
+#[test]
+fn check_prints_the_physical_scales_beside_the_lattice_ones() {
+    let text = check_output(SCENE);
     for expected in [
         "particle[0].radius = 10 cells stands for 10 um",
         "1.0000 um",     // the cell size
@@ -106,18 +112,7 @@ fn check_prints_the_physical_scales_beside_the_lattice_ones() {
 /// energy of 3.6e-18 / 1.380649e-23 = 2.6075e5 K (a lattice this coarse is hot at kT = 1e-4).
 #[test]
 fn check_prints_the_thermal_energy_in_si() {
-    let dir = tempfile::tempdir().expect("a temporary folder");
-    let scene = dir.path().join("thermal.toml");
-    std::fs::write(&scene, SCENE.replace("tau = 1.0", "tau = 1.0\nkt = 1e-4"))
-        .expect("the scene is written");
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_ciliasim"))
-        .arg("check")
-        .arg(&scene)
-        .current_dir(dir.path())
-        .output()
-        .expect("ciliasim runs");
-    let text = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "{text}");
+    let text = check_output(&SCENE.replace("tau = 1.0", "tau = 1.0\nkt = 1e-4"));
     for expected in ["kT = 1e-4, seed 1", "3.6000e-18 J, k_B T at T = 2.6075e5 K"] {
         assert!(text.contains(expected), "missing {expected:?} in\n{text}");
     }
