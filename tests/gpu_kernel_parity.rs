@@ -261,3 +261,30 @@ fn thermal_stream_collide_matches_its_cpu_twin() {
         device = gpu.into_device();
     }
 }
+
+/// The initial uniform flow, built on the GPU direction by direction, equals the CPU's
+/// equilibrium populations rounded to f32 (half an f32 ulp of values below 0.4: 3e-8 at most),
+/// with zeros in the solid cells.
+#[test]
+fn a_uniform_flow_set_on_the_gpu_equals_the_cpu_equilibrium() {
+    use ciliasim::fluid::cpu::CpuFluid;
+    let Some(device) = gpu_or_skip("uniform flow parity") else {
+        return;
+    };
+    let (layout, solid, _) = scene();
+    let relax = Relaxation::from(operators()[0]);
+    let u = [0.01, -0.003, 0.002];
+    let mut gpu =
+        GpuFluid::with_device(device, setup(&layout, &solid, relax)).expect("GPU backend");
+    gpu.set_uniform_flow(u).expect("uniform flow");
+    let mut cpu = CpuFluid::<f64>::new(setup(&layout, &solid, relax)).expect("CPU backend");
+    cpu.set_uniform_flow(u).expect("uniform flow");
+    let at = population_index(layout.grid);
+    assert_close(
+        "uniform flow",
+        &cpu.populations().expect("CPU populations"),
+        &gpu.populations().expect("GPU populations"),
+        TOL,
+        at,
+    );
+}

@@ -124,6 +124,10 @@ impl FluidSolver for CountingFluid {
         bump(&self.counts.steps);
         self.inner.step()
     }
+    fn set_uniform_flow(&mut self, u: [f64; 3]) -> Result<(), FluidError> {
+        bump(&self.counts.set_populations);
+        self.inner.set_uniform_flow(u)
+    }
     fn set_fluctuations(
         &mut self,
         fluctuations: Option<crate::fluid::fluctuations::Fluctuations>,

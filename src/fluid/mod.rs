@@ -332,6 +332,10 @@ pub trait FluidSolver {
     fn populations(&mut self) -> Result<Vec<f64>, FluidError>;
     /// Overwrites the population deviations (same layout as [`FluidSolver::populations`]).
     fn set_populations(&mut self, g: &[f64]) -> Result<(), FluidError>;
+    /// Sets every fluid cell to the equilibrium of the rest density moving at `u` (the initial
+    /// flow of a scene), without the host holding all populations at once where the backend
+    /// can avoid it.
+    fn set_uniform_flow(&mut self, u: [f64; 3]) -> Result<(), FluidError>;
     /// How often the host has waited for the device so far (zero for a backend on the host).
     fn host_waits(&self) -> HostWaits {
         HostWaits::default()

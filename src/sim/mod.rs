@@ -221,35 +221,13 @@ pub fn open_backend(
     };
     let u = plan.initial_velocity;
     if u != [0.0; 3] {
-        fluid.set_populations(&equilibrium_populations(
-            &plan.layout.grid,
-            &walls.solid,
-            plan.rho0,
-            u,
-        ))?;
+        fluid.set_uniform_flow(u)?;
     }
     fluid.set_links(&walls.links)?;
     if plan.fluctuations.is_some() {
         fluid.set_fluctuations(plan.fluctuations, 0)?;
     }
     Ok(fluid)
-}
-
-/// Population deviations of a uniform flow at rest density (zero in solid cells).
-fn equilibrium_populations(
-    grid: &crate::fluid::Grid,
-    solid: &[bool],
-    rho0: f64,
-    u: [f64; 3],
-) -> Vec<f64> {
-    let n = grid.cells();
-    let mut g = vec![0.0; crate::lattice::Q * n];
-    for c in (0..n).filter(|c| !solid[*c]) {
-        for i in 0..crate::lattice::Q {
-            g[i * n + c] = crate::fluid::cpu::collide::equilibrium(i, 0.0, rho0, u);
-        }
-    }
-    g
 }
 
 impl Simulation {

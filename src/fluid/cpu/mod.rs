@@ -295,6 +295,12 @@ impl<T: Real> FluidSolver for CpuFluid<T> {
         Ok(())
     }
 
+    fn set_uniform_flow(&mut self, u: [f64; 3]) -> Result<(), FluidError> {
+        let rho0 = self.rho0;
+        self.set_equilibrium(|_| rho0, |_| u);
+        Ok(())
+    }
+
     fn set_fluctuations(
         &mut self,
         fluctuations: Option<Fluctuations>,

@@ -869,4 +869,29 @@ impl FluidSolver for GpuFluid {
         }
         self.gpu.wait()
     }
+
+    fn set_uniform_flow(&mut self, u: [f64; 3]) -> Result<(), FluidError> {
+        // One direction at a time, in f32: the host holds 4 bytes a cell, not the 152 of all
+        // populations in f64.
+        let n = self.layout.cells as usize;
+        let mut values = vec![0f32; n];
+        for b in 0..self.layout.buffers {
+            for (k, i) in self.layout.directions_in(b).enumerate() {
+                let g = crate::fluid::cpu::collide::equilibrium(i, 0.0, self.rho0, u) as f32;
+                for (v, solid) in values.iter_mut().zip(&self.solid) {
+                    *v = if *solid { 0.0 } else { g };
+                }
+                self.gpu.queue.write_buffer(
+                    &self.lattices[self.current][b],
+                    (k * n) as u64 * VALUE_BYTES,
+                    bytemuck::cast_slice(&values),
+                );
+                // Each write is staged until the next submission: wait, so that the staging
+                // memory does not grow to the whole lattice.
+                self.gpu.queue.submit([]);
+                self.gpu.wait()?;
+            }
+        }
+        Ok(())
+    }
 }
