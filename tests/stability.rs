@@ -466,3 +466,97 @@ steps = 100000
     println!("100,000 steps: largest tip speed {tip_speed:.3e}, worst mass drift {worst_mass:.2e}");
     assert!(worst_mass < 1e-4, "fluid mass drifted by {worst_mass:e}");
 }
+
+/// The hottest fluid a scene may ask for, near the viscous stability limit: kT = 1e-3 (thermal
+/// speed 0.032, peaks near 0.19 per cell) at tau = 0.51 on each operator that can be
+/// thermalised, with a free shell particle in the box. Each either runs 3000 steps with every
+/// value finite, the fluid's mass, with what the node changes exchanged, within 1 % of its start,
+/// and the mean kinetic energy per cell within a factor 2 of equipartition, 3 kT / 2; or it stops with an error that names the cause and the
+/// place: the guard's (step and position), the coupling's when a shell node outruns
+/// `run.max_speed` (particle and node), or the solid stage's when a node's substep goes
+/// non-finite (the node); the step is the one the loop was taking, which `run` adds to the
+/// message. The noise itself conserves mass cell by cell; what is not counted is the mass the
+/// moving-wall term of the links carries across a surface whose nodes jitter at thermal speeds.
+/// Measured: BGK stopped at step 442 (a shell node outran 0.3 cells a step) and TRT at step 50
+/// (a node went non-finite in a substep): the shell's light nodes, kicked by the noise, are the
+/// limit of running this hot near tau = 1/2 (kT = 1e-4 at tau = 1 runs, `tests/brownian.rs`).
+/// Ladd ran, at 0.98 of equipartition, with the fluid mass 4.4e-2 below its start and 2.0e-3
+/// once the node changes are counted: the 1 % bound is five times that uncounted part.
+#[test]
+fn a_hot_fluid_near_the_stability_limit_stays_at_its_temperature_or_stops_clearly() {
+    for collision in ["bgk", "trt", "ladd"] {
+        let text = format!(
+            r#"
+[domain]
+size = [16, 16, 16]
+periodic = ["x", "y", "z"]
+[fluid]
+tau = 0.51
+collision = "{collision}"
+kt = 1e-3
+[[particle]]
+center = [8.3, 8.1, 7.7]
+radius = 3.0
+[run]
+steps = 3000
+max_speed = 0.3
+backend = "cpu"
+[output]
+every = 0
+"#
+        );
+        let mut sim = simulation(&text);
+        let (d0, _) = sim.diagnostics().expect("the start is finite");
+        let mut stop = None;
+        // The mass the node changes took out of the fluid (covered cells report what they held,
+        // uncovered ones minus what they were filled with).
+        let mut exchanged = 0.0;
+        for t in 1..=3000u64 {
+            let r = sim.step().and_then(|_| {
+                if t % 100 == 0 {
+                    sim.diagnostics().map(|_| ())
+                } else {
+                    Ok(())
+                }
+            });
+            if let Err(e) = r {
+                stop = Some((t, e));
+                break;
+            }
+            if let Some((_, nodes)) = sim.last_exchange() {
+                exchanged += nodes.iter().map(|e| e[3]).sum::<f64>();
+            }
+        }
+        match stop {
+            None => {
+                let (d, fields) = sim.check_state().expect("a finite state");
+                let cells = fields.density.len() as f64;
+                let ke = kinetic_energy(&fields, sim.fluid().solid()) / cells;
+                let ratio = ke / (1.5 * 1e-3);
+                let drift = (d.mass + exchanged - d0.mass) / d0.mass;
+                println!(
+                    "{collision}: stable, fluid mass {:+.2e} of its start, {:+.2e} with what the node \
+                     changes exchanged; kinetic energy per cell {ratio:.3} of 3kT/2",
+                    (d.mass - d0.mass) / d0.mass,
+                    drift
+                );
+                assert!(drift.abs() < 1e-2, "{collision}: mass {drift:e}");
+                assert!(
+                    (0.5..2.0).contains(&ratio),
+                    "{collision}: kinetic energy {ratio} of equipartition"
+                );
+            }
+            Some((t, e)) => {
+                let m = e.to_string();
+                println!("{collision}: stopped at step {t}: {m}");
+                let guard = m.contains("unstable at step") && m.contains("at (");
+                let coupling = m.contains("particle 0: node") && m.contains("run.max_speed");
+                let solid = m.contains("solid node") && m.contains("non-finite during a substep");
+                assert!(
+                    guard || coupling || solid,
+                    "{collision}: the stop should name the place and the cause: {m}"
+                );
+            }
+        }
+    }
+}
