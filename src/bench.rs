@@ -82,6 +82,8 @@ pub enum BenchBackend {
     CpuF64,
     /// The wgpu backend (f32) on the adapter [`GpuDevice::open`] picks.
     Gpu,
+    /// The wgpu backend with the populations stored in 16 bits (collided in f32).
+    GpuF16,
 }
 
 impl std::str::FromStr for BenchBackend {
@@ -91,34 +93,42 @@ impl std::str::FromStr for BenchBackend {
             BenchBackend::CpuF32,
             BenchBackend::CpuF64,
             BenchBackend::Gpu,
+            BenchBackend::GpuF16,
         ]
         .into_iter()
         .find(|b| b.label() == s)
-        .ok_or_else(|| format!("--backend {s}: allowed are cpu-f32, cpu-f64, gpu"))
+        .ok_or_else(|| format!("--backend {s}: allowed are cpu-f32, cpu-f64, gpu, gpu-f16"))
     }
 }
 
 impl BenchBackend {
-    /// The name `--backend` takes: cpu-f32, cpu-f64 or gpu.
+    /// The name `--backend` takes: cpu-f32, cpu-f64, gpu or gpu-f16.
     pub fn label(&self) -> &'static str {
         match self {
             BenchBackend::CpuF32 => "cpu-f32",
             BenchBackend::CpuF64 => "cpu-f64",
             BenchBackend::Gpu => "gpu",
+            BenchBackend::GpuF16 => "gpu-f16",
         }
     }
 
     pub fn name(&self) -> &'static str {
         match self {
             BenchBackend::CpuF32 | BenchBackend::CpuF64 => "cpu",
-            BenchBackend::Gpu => "gpu",
+            BenchBackend::Gpu | BenchBackend::GpuF16 => "gpu",
         }
+    }
+
+    /// Whether it runs on the GPU adapter.
+    pub fn is_gpu(&self) -> bool {
+        matches!(self, BenchBackend::Gpu | BenchBackend::GpuF16)
     }
 
     pub fn precision(&self) -> &'static str {
         match self {
             BenchBackend::CpuF32 | BenchBackend::Gpu => "f32",
             BenchBackend::CpuF64 => "f64",
+            BenchBackend::GpuF16 => "f16",
         }
     }
 
@@ -127,6 +137,7 @@ impl BenchBackend {
         match self {
             BenchBackend::CpuF32 | BenchBackend::Gpu => 4,
             BenchBackend::CpuF64 => 8,
+            BenchBackend::GpuF16 => 2,
         }
     }
 }
@@ -241,6 +252,11 @@ impl Runner {
             BenchBackend::Gpu => {
                 Runner::Gpu(Box::new(GpuFluid::with_device(GpuDevice::open()?, setup)?))
             }
+            BenchBackend::GpuF16 => Runner::Gpu(Box::new(GpuFluid::with_storage(
+                GpuDevice::open()?,
+                setup,
+                crate::fluid::gpu::Storage::F16,
+            )?)),
         })
     }
 
@@ -473,6 +489,10 @@ pub fn measure_scene(
         }
         BenchBackend::Gpu => {
             plan.precision = Some(Precision::F32);
+            BackendChoice::Gpu
+        }
+        BenchBackend::GpuF16 => {
+            plan.precision = Some(Precision::F16);
             BackendChoice::Gpu
         }
     };

@@ -743,7 +743,7 @@ fn run_bench(
             .collect::<Result<_>>()?;
     } else if ciliasim::fluid::gpu::list_adapters().is_empty() {
         eprintln!("no GPU adapter: benchmarking the CPU backend only");
-        cfg.backends.retain(|b| *b != BenchBackend::Gpu);
+        cfg.backends.retain(|b| !b.is_gpu());
     }
     if !sizes.is_empty() {
         cfg.sizes = sizes.iter().map(|&n| [n, n, n]).collect();
@@ -792,7 +792,7 @@ fn run_bench(
             ciliasim::bench::roofline_mlups(bw, 8)
         );
         cpu_bw = Some(bw);
-        if cfg.backends.contains(&BenchBackend::Gpu) {
+        if cfg.backends.iter().any(|b| b.is_gpu()) {
             let gpu = ciliasim::fluid::gpu::GpuDevice::open().context("opening the GPU adapter")?;
             let bw =
                 ciliasim::fluid::gpu::bandwidth::copy_bandwidth(&gpu, 512 << 20, seconds.min(10.0))
@@ -822,11 +822,7 @@ fn run_bench(
                     cfg.min_seconds,
                 )
                 .with_context(|| format!("benchmark of {} at {size:?}", backend.name()))?;
-                let bw = if backend == BenchBackend::Gpu {
-                    gpu_bw
-                } else {
-                    cpu_bw
-                };
+                let bw = if backend.is_gpu() { gpu_bw } else { cpu_bw };
                 match bw {
                     Some(bw) => {
                         let top = ciliasim::bench::roofline_mlups(bw, backend.value_bytes());

@@ -288,3 +288,48 @@ fn a_uniform_flow_set_on_the_gpu_equals_the_cpu_equilibrium() {
         at,
     );
 }
+
+/// The stream-collide with 16-bit storage against its CPU twin in f64, from the same stored
+/// inputs (the GPU's own read-back of what it stored). The outputs are rounded to f16 times 2^12
+/// when stored: the deviations here reach 0.05 w_0 = 0.017, 68 once scaled, where f16 values are
+/// 2^-4 apart, so the rounding is at most half that over 4096, 7.6e-6, plus the f32 round-off of
+/// the kernel (3e-8). A wrong index, weight or scale is off by 1e-3 or more.
+#[test]
+fn stream_collide_with_16_bit_storage_matches_its_cpu_twin() {
+    use ciliasim::fluid::gpu::Storage;
+    let Some(mut device) = gpu_or_skip("16-bit stream_collide parity") else {
+        return;
+    };
+    assert!(
+        device.has_shader_f16(),
+        "the adapter lacks shader-f16 (lavapipe and current GPUs have it)"
+    );
+    let (layout, solid, _) = scene();
+    let grid = layout.grid;
+    let tol = 7.7e-6;
+    for op in operators() {
+        let relax = Relaxation::from(op);
+        let mut gpu = GpuFluid::with_storage(device, setup(&layout, &solid, relax), Storage::F16)
+            .expect("GPU backend with 16-bit storage");
+        gpu.set_populations(&random_populations(grid.cells(), 0.05, 17))
+            .expect("upload");
+        let g = gpu.populations().expect("the stored inputs");
+        gpu.run_kernels(&[Kernel::StreamCollide])
+            .expect("stream_collide");
+        let got = gpu.populations().expect("read back");
+        let mut want = g.clone();
+        stream_collide::stream_collide(&grid, &solid, &g, &mut want, &relax, RHO0, FORCE);
+        let n = grid.cells();
+        let fluid: Vec<usize> = (0..19 * n).filter(|k| !solid[k % n]).collect();
+        let pick = |v: &[f64]| fluid.iter().map(|&k| v[k]).collect::<Vec<_>>();
+        let at = population_index(grid);
+        assert_close(
+            &format!("16-bit stream_collide {}", op.name()),
+            &pick(&want),
+            &pick(&got),
+            tol,
+            |k| at(fluid[k]),
+        );
+        device = gpu.into_device();
+    }
+}

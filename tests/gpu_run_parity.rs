@@ -113,3 +113,64 @@ fn check_run_parity(scene: &str) {
     println!("worst density difference {worst_rho:.2e}");
     assert!(worst_rho < 1e-6, "worst density difference {worst_rho:e}");
 }
+
+/// The same run with the GPU's populations stored in 16 bits, against the CPU in f32: what the
+/// storage costs in accuracy, measured. Each stored deviation is rounded to f16 times 2^12 every
+/// step; the flow's deviations (3 w c.u ~ 1e-3) are kept to about 2.4e-4 of themselves, 2e-7,
+/// and the 19 of a cell add that into the velocity every step, a random walk over 200 steps
+/// that the viscous decay bounds. Measured on lavapipe: 6.0e-4 of max|u| and 1.5e-6 in density;
+/// the bounds 3e-3 and 5e-6 are five and three times that, while a storage that lost the scale
+/// or the sign would be off by the whole flow.
+#[test]
+fn a_gpu_run_with_16_bit_storage_stays_close_to_the_f32_run() {
+    if gpu_support::gpu_or_skip("a_gpu_run_with_16_bit_storage_stays_close_to_the_f32_run")
+        .is_none()
+    {
+        return;
+    }
+    let plan_of = |text: &str| {
+        Plan::from_scene(&SceneSource::parse(text, "parity.toml").expect("parses")).expect("valid")
+    };
+    let cpu_plan = plan_of(SCENE);
+    let gpu_plan = plan_of(&SCENE.replace("precision = \"f32\"", "precision = \"f16\""));
+    let mut runs = Vec::new();
+    for (plan, choice) in [
+        (&cpu_plan, BackendChoice::Cpu),
+        (&gpu_plan, BackendChoice::Gpu),
+    ] {
+        let fluid = open_backend(plan, choice).expect("backend opens");
+        let mut sim = Simulation::new(plan.clone(), fluid).expect("builds");
+        for _ in 0..200 {
+            sim.step().expect("stable");
+        }
+        runs.push(sim.diagnostics().expect("finite").1);
+    }
+    let (cpu, gpu) = (&runs[0], &runs[1]);
+    let umax = cpu
+        .velocity
+        .iter()
+        .flatten()
+        .fold(0.0f64, |m, v| m.max(v.abs()));
+    let worst = cpu
+        .velocity
+        .iter()
+        .flatten()
+        .zip(gpu.velocity.iter().flatten())
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0f64, f64::max);
+    let worst_rho = cpu
+        .density
+        .iter()
+        .zip(&gpu.density)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0f64, f64::max);
+    println!(
+        "16-bit storage: worst velocity difference {:.2e} of max|u| {umax:.3e}, density {worst_rho:.2e}",
+        worst / umax
+    );
+    assert!(
+        worst <= 3e-3 * umax,
+        "worst velocity difference {worst:e} against max|u| {umax:e}"
+    );
+    assert!(worst_rho < 5e-6, "worst density difference {worst_rho:e}");
+}

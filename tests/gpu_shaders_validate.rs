@@ -1,16 +1,17 @@
 //! Every generated WGSL kernel parses and validates with naga, for every operator and for layouts
-//! of one, two and three population buffers. Needs no GPU: this is what guards the shader
+//! of one, two and three population buffers, in f32 and in 16-bit storage. Needs no GPU: this is what guards the shader
 //! generator in CI on any machine. Errors are printed with their source spans.
 
-use ciliasim::fluid::gpu::PopulationLayout;
 use ciliasim::fluid::gpu::codegen::{self, OperatorKind};
+use ciliasim::fluid::gpu::{PopulationLayout, Storage};
 
 fn validate(name: &str, source: &str) {
     let module = naga::front::wgsl::parse_str(source)
         .unwrap_or_else(|e| panic!("{name} does not parse:\n{}", e.emit_to_string(source)));
     naga::valid::Validator::new(
         naga::valid::ValidationFlags::all(),
-        naga::valid::Capabilities::default(),
+        // f16 storage is enabled only where the adapter has shader-f16 (GpuFluid checks).
+        naga::valid::Capabilities::default() | naga::valid::Capabilities::SHADER_FLOAT16,
     )
     .validate(&module)
     .unwrap_or_else(|e| panic!("{name} does not validate:\n{}", e.emit_to_string(source)));
@@ -21,14 +22,17 @@ fn validate(name: &str, source: &str) {
 }
 
 fn layouts() -> Vec<PopulationLayout> {
-    [(19, 1), (10, 2), (7, 3)]
-        .into_iter()
-        .map(|(d, b)| PopulationLayout {
-            cells: 4096,
-            directions_per_buffer: d,
-            buffers: b,
-        })
-        .collect()
+    let f32_layouts = [(19, 1), (10, 2), (7, 3)].map(|(d, b)| PopulationLayout {
+        cells: 4096,
+        directions_per_buffer: d,
+        buffers: b,
+        storage: Storage::F32,
+    });
+    let f16_layouts = f32_layouts.map(|l| PopulationLayout {
+        storage: Storage::F16,
+        ..l
+    });
+    f32_layouts.into_iter().chain(f16_layouts).collect()
 }
 
 #[test]

@@ -571,3 +571,22 @@ fn a_run_that_needs_too_many_substeps_is_refused_with_the_reason() {
         "{m}"
     );
 }
+
+/// 16-bit storage is a GPU option: a scene that asks for it on the CPU backend is refused, naming
+/// the key and what the CPU stores instead; on the GPU (or `auto`) it plans.
+#[test]
+fn sixteen_bit_storage_on_the_cpu_backend_is_refused() {
+    let f16 = BASE.replacen(
+        "collision = \"ladd\"",
+        "collision = \"ladd\"\nprecision = \"f16\"",
+        1,
+    );
+    let m = plan(&f16.replacen("[run]", "[run]\nbackend = \"cpu\"", 1))
+        .expect_err("f16 on the CPU backend");
+    assert!(
+        m.contains("hostile.toml") && m.contains("`fluid.precision`") && m.contains("GPU"),
+        "{m}"
+    );
+    plan(&f16.replacen("[run]", "[run]\nbackend = \"gpu\"", 1))
+        .unwrap_or_else(|e| panic!("f16 on the GPU backend should plan: {e}"));
+}

@@ -200,11 +200,12 @@ pub(super) fn plan_fluid(
         None => None,
         Some("f32") => Some(Precision::F32),
         Some("f64") => Some(Precision::F64),
+        Some("f16") => Some(Precision::F16),
         Some(other) => {
             return Err(check.invalid(
                 "fluid.precision",
                 format!("\"{other}\""),
-                "\"f32\" or \"f64\"",
+                "\"f32\", \"f64\" or \"f16\" (16-bit storage, GPU backend only)",
             ));
         }
     };

@@ -22,6 +22,8 @@ use std::path::{Path, PathBuf};
 pub enum Precision {
     F32,
     F64,
+    /// Populations stored in 16 bits on the GPU (collided in f32).
+    F16,
 }
 
 impl Precision {
@@ -29,12 +31,14 @@ impl Precision {
         match self {
             Precision::F32 => 4,
             Precision::F64 => 8,
+            Precision::F16 => 2,
         }
     }
     pub fn name(&self) -> &'static str {
         match self {
             Precision::F32 => "f32",
             Precision::F64 => "f64",
+            Precision::F16 => "f16",
         }
     }
 }
@@ -145,6 +149,8 @@ fn host_lattice(
 ) -> MemoryEstimate {
     match backend {
         BackendChoice::Gpu => MemoryEstimate::gpu_host(cells),
+        // 16-bit storage runs on the GPU whatever `auto` finds.
+        BackendChoice::Auto if precision == Some(Precision::F16) => MemoryEstimate::gpu_host(cells),
         BackendChoice::Cpu | BackendChoice::Auto => {
             MemoryEstimate::fluid(cells, precision.unwrap_or(Precision::F64).bytes() as u64)
         }
@@ -351,7 +357,14 @@ impl Plan {
             return Err(check.invalid(
                 "fluid.precision",
                 "\"f64\"",
-                "\"f32\" on the GPU backend (it computes in single precision)",
+                "\"f32\" or \"f16\" on the GPU backend (it computes in single precision)",
+            ));
+        }
+        if f.precision == Some(Precision::F16) && backend == BackendChoice::Cpu {
+            return Err(check.invalid(
+                "fluid.precision",
+                "\"f16\"",
+                "\"f32\" or \"f64\" on the CPU backend (16-bit storage is a GPU option)",
             ));
         }
         let check_every = check.steps("run.check_every", r.check_every, 1)?;

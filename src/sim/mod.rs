@@ -202,7 +202,9 @@ pub fn open_backend(
         // lacks); otherwise the CPU backend, which ran 2 to 4 times faster than the software
         // adapter on 2 cores, even in f64 (README, throughput).
         BackendChoice::Auto => {
-            plan.precision != Some(Precision::F64) && crate::fluid::gpu::hardware_gpu_present()
+            plan.precision == Some(Precision::F16)
+                || (plan.precision != Some(Precision::F64)
+                    && crate::fluid::gpu::hardware_gpu_present())
         }
     };
     let mut fluid: Box<dyn FluidSolver> = if gpu_wanted {
@@ -212,11 +214,23 @@ pub fn open_backend(
                     .into(),
             ));
         }
-        Box::new(crate::fluid::gpu::GpuFluid::new(setup)?)
+        use crate::fluid::gpu::{GpuDevice, GpuFluid, Storage};
+        let storage = if plan.precision == Some(Precision::F16) {
+            Storage::F16
+        } else {
+            Storage::F32
+        };
+        Box::new(GpuFluid::with_storage(GpuDevice::open()?, setup, storage)?)
     } else {
         match plan.precision.unwrap_or(Precision::F64) {
             Precision::F64 => Box::new(CpuFluid::<f64>::new(setup)?),
             Precision::F32 => Box::new(CpuFluid::<f32>::new(setup)?),
+            Precision::F16 => {
+                return Err(FluidError::Gpu(
+                    "16-bit population storage is a GPU option; the CPU backend stores f32 or f64"
+                        .into(),
+                ));
+            }
         }
     };
     let u = plan.initial_velocity;

@@ -185,10 +185,10 @@ fn simulation(plan: Plan, backend: BackendChoice, case: &str) -> Result<Simulati
     Simulation::new(plan, fluid).map_err(|e| case_err(case, e))
 }
 
-/// Precisions a backend computes in.
+/// Precisions a backend stores its populations in (the GPU collides in f32 either way).
 fn precisions(backend: BackendChoice) -> &'static [&'static str] {
     match backend {
-        BackendChoice::Gpu => &["f32"],
+        BackendChoice::Gpu => &["f32", "f16"],
         _ => &["f64", "f32"],
     }
 }
@@ -556,7 +556,9 @@ fn cilia_drift(
         base("ladd", if gpu { "f32" } else { "f64" }, 2, "uniform"),
         base("ladd", "f32", 1, "uniform"),
     ];
-    if !gpu {
+    if gpu {
+        variants.push(base("ladd", "f16", 1, "uniform"));
+    } else {
         variants.push(base("ladd", "f64", 1, "uniform"));
     }
     variants.push(base("ladd", "f32", 2, "uniform"));

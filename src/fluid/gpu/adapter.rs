@@ -97,6 +97,8 @@ pub struct GpuDevice {
     pub(crate) error: Arc<Mutex<Option<String>>>,
     /// Waits of the host on this device, by cause (shared by the clones of the device).
     pub(crate) waits: Arc<WaitCounters>,
+    /// Whether the device was opened with `shader-f16` (16-bit population storage).
+    pub(crate) shader_f16: bool,
 }
 
 /// Counters behind [`crate::fluid::HostWaits`].
@@ -153,9 +155,15 @@ impl GpuDevice {
         // The adapter's own limits: the defaults would cap storage bindings far below what real GPUs
         // (and lavapipe's 128 MiB) allow.
         let limits = adapter.limits();
+        // 16-bit storage of the populations needs it; asked for whenever the adapter has it.
+        let shader_f16 = adapter.features().contains(wgpu::Features::SHADER_F16);
         let desc = wgpu::DeviceDescriptor {
             label: Some("ciliasim fluid"),
-            required_features: wgpu::Features::empty(),
+            required_features: if shader_f16 {
+                wgpu::Features::SHADER_F16
+            } else {
+                wgpu::Features::empty()
+            },
             required_limits: limits.clone(),
             experimental_features: wgpu::ExperimentalFeatures::disabled(),
             memory_hints: wgpu::MemoryHints::Performance,
@@ -181,7 +189,13 @@ impl GpuDevice {
             queue,
             error,
             waits: Arc::default(),
+            shader_f16,
         })
+    }
+
+    /// Whether 16-bit population storage can run on this device.
+    pub fn has_shader_f16(&self) -> bool {
+        self.shader_f16
     }
 
     pub fn adapter(&self) -> &AdapterSummary {

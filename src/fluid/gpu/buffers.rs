@@ -9,8 +9,32 @@
 use crate::fluid::{FluidError, Grid};
 use crate::lattice::Q;
 
-/// Bytes of one stored population value.
+/// Bytes of one stored population value in f32.
 pub const VALUE_BYTES: u64 = 4;
+
+/// What the populations are stored in. Either way they are collided in f32.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Storage {
+    #[default]
+    F32,
+    /// IEEE binary16 of the deviations times [`HALF_SCALE`] (needs the adapter's `shader-f16`).
+    F16,
+}
+
+/// The deviations are stored in f16 times 2^12: deviations of slow flows (1e-6 and up) then lie
+/// in f16's normal range (from 6.1e-5), where it keeps 11 significant bits, while the largest a
+/// lattice holds (the rest population's, below 1/3 of rho0 ~ 1) stays far below its 65504. A power
+/// of two, so scaling loses nothing.
+pub const HALF_SCALE: f64 = 4096.0;
+
+impl Storage {
+    pub fn value_bytes(self) -> u64 {
+        match self {
+            Storage::F32 => 4,
+            Storage::F16 => 2,
+        }
+    }
+}
 
 /// The split of one lattice over storage buffers.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -20,6 +44,7 @@ pub struct PopulationLayout {
     pub directions_per_buffer: usize,
     /// Number of storage buffers per lattice.
     pub buffers: usize,
+    pub storage: Storage,
 }
 
 /// The adapter limits the plan depends on (a subset of `wgpu::Limits`, so planning is testable
@@ -66,12 +91,22 @@ fn storage_bindings_needed(buffers: usize) -> u32 {
 }
 
 impl PopulationLayout {
-    /// Plans the split of a grid, or explains why it does not fit.
+    /// Plans the split of a grid stored in f32, or explains why it does not fit.
     pub fn plan(grid: &Grid, limits: &MemoryLimits) -> Result<Self, FluidError> {
+        Self::plan_stored(grid, limits, Storage::F32)
+    }
+
+    /// Plans the split of a grid stored in `storage`.
+    pub fn plan_stored(
+        grid: &Grid,
+        limits: &MemoryLimits,
+        storage: Storage,
+    ) -> Result<Self, FluidError> {
         let cells = grid.cells();
-        let needed = grid.population_bytes(VALUE_BYTES as usize);
+        let value = storage.value_bytes();
+        let needed = grid.population_bytes(value as usize);
         let per_binding = limits.per_binding();
-        let per_direction = cells as u64 * VALUE_BYTES;
+        let per_direction = cells as u64 * value;
         let available = limits.population_capacity();
         let oom = || FluidError::OutOfMemory {
             cells,
@@ -105,6 +140,7 @@ impl PopulationLayout {
             cells: cells as u32,
             directions_per_buffer,
             buffers,
+            storage,
         })
     }
 
@@ -122,9 +158,11 @@ impl PopulationLayout {
         start..(start + self.directions_per_buffer).min(Q)
     }
 
-    /// Size in bytes of buffer b.
+    /// Size in bytes of buffer b: its values, rounded up to whole 4-byte words (copies and
+    /// writes move whole words).
     pub fn buffer_bytes(&self, b: usize) -> u64 {
-        self.directions_in(b).len() as u64 * self.cells as u64 * VALUE_BYTES
+        let values = self.directions_in(b).len() as u64 * self.cells as u64;
+        (values * self.storage.value_bytes()).next_multiple_of(4)
     }
 }
 

@@ -9,7 +9,7 @@
 //! It builds strings and nothing else: no wgpu, no device. `tests/gpu_shaders_validate.rs` parses and
 //! validates every variant with naga.
 
-use super::buffers::PopulationLayout;
+use super::buffers::{HALF_SCALE, PopulationLayout, Storage};
 use crate::fluid::{NO_UPSTREAM, fluctuations};
 use crate::lattice::{C, MOMENTS, MRT_BASIS, MRT_NORMS, MRT_ODD, OPPOSITE, Q, W};
 use std::fmt::Write;
@@ -74,25 +74,25 @@ pub fn stream_collide(layout: &PopulationLayout, op: OperatorKind, thermal: bool
     let stored = if thermal { "t" } else { "h" };
     let mut store = String::new();
     for i in 0..Q {
-        writeln!(
-            store,
-            "    {} = {stored}{i};",
-            access(layout, "dst", i, "cell")
-        )
-        .expect("write to String");
+        let value = format!("{stored}{i}");
+        writeln!(store, "    {}", store_to(layout, "dst", i, "cell", &value))
+            .expect("write to String");
     }
-    fill(
-        STREAM_COLLIDE,
-        &[
-            ("COMMON", common()),
-            ("SRC_BINDINGS", bindings(layout, "src", 2, "read")),
-            ("DST_BINDINGS", bindings(layout, "dst", 2 + s, "read_write")),
-            ("NOISE_FUNCTIONS", noise_functions),
-            ("PULL", pull),
-            ("COLLIDE", collide),
-            ("STORE", store),
-            ("WORKGROUP_SIZE", WORKGROUP_SIZE.to_string()),
-        ],
+    with_storage(
+        layout,
+        fill(
+            STREAM_COLLIDE,
+            &[
+                ("COMMON", common()),
+                ("SRC_BINDINGS", bindings(layout, "src", 2, "read")),
+                ("DST_BINDINGS", bindings(layout, "dst", 2 + s, "read_write")),
+                ("NOISE_FUNCTIONS", noise_functions),
+                ("PULL", pull),
+                ("COLLIDE", collide),
+                ("STORE", store),
+                ("WORKGROUP_SIZE", WORKGROUP_SIZE.to_string()),
+            ],
+        ),
     )
 }
 
@@ -116,8 +116,8 @@ fn dynamic_access(layout: &PopulationLayout) -> String {
     for i in 0..Q {
         writeln!(
             dynamic,
-            "        case {i}u: {{ {} = value; }}",
-            access(layout, "lattice", i, "cell")
+            "        case {i}u: {{ {} }}",
+            store_to(layout, "lattice", i, "cell", "value")
         )
         .expect("write");
     }
@@ -150,18 +150,21 @@ fn drho_at_cell(layout: &PopulationLayout) -> String {
 /// The WGSL source of `bounce_back_links` (the fixed links and the two phases of the moving
 /// links) for a population layout.
 pub fn bounce_back_links(layout: &PopulationLayout) -> String {
-    fill(
-        BOUNCE_BACK_LINKS,
-        &[
-            ("COMMON", common()),
-            (
-                "LATTICE_BINDINGS",
-                bindings(layout, "lattice", binding::LINK_LATTICE, "read_write"),
-            ),
-            ("DYNAMIC_ACCESS", dynamic_access(layout)),
-            ("DRHO_AT_CELL", drho_at_cell(layout)),
-            ("WORKGROUP_SIZE", WORKGROUP_SIZE.to_string()),
-        ],
+    with_storage(
+        layout,
+        fill(
+            BOUNCE_BACK_LINKS,
+            &[
+                ("COMMON", common()),
+                (
+                    "LATTICE_BINDINGS",
+                    bindings(layout, "lattice", binding::LINK_LATTICE, "read_write"),
+                ),
+                ("DYNAMIC_ACCESS", dynamic_access(layout)),
+                ("DRHO_AT_CELL", drho_at_cell(layout)),
+                ("WORKGROUP_SIZE", WORKGROUP_SIZE.to_string()),
+            ],
+        ),
     )
 }
 
@@ -195,22 +198,25 @@ pub fn update_moving_nodes(layout: &PopulationLayout) -> String {
         )
         .expect("write");
     }
-    fill(
-        UPDATE_MOVING_NODES,
-        &[
-            ("COMMON", common()),
-            (
-                "LATTICE_BINDINGS",
-                bindings(layout, "lattice", binding::NODES_LATTICE, "read_write"),
-            ),
-            ("DYNAMIC_ACCESS", dynamic_access(layout)),
-            ("DRHO_AT_CELL", drho_at_cell(layout)),
-            ("LOAD_AT_CELL", load),
-            ("MOMENTS", moments()),
-            ("NEIGHBOUR_DENSITIES", neighbours),
-            ("STORE_EQUILIBRIUM", store),
-            ("WORKGROUP_SIZE", WORKGROUP_SIZE.to_string()),
-        ],
+    with_storage(
+        layout,
+        fill(
+            UPDATE_MOVING_NODES,
+            &[
+                ("COMMON", common()),
+                (
+                    "LATTICE_BINDINGS",
+                    bindings(layout, "lattice", binding::NODES_LATTICE, "read_write"),
+                ),
+                ("DYNAMIC_ACCESS", dynamic_access(layout)),
+                ("DRHO_AT_CELL", drho_at_cell(layout)),
+                ("LOAD_AT_CELL", load),
+                ("MOMENTS", moments()),
+                ("NEIGHBOUR_DENSITIES", neighbours),
+                ("STORE_EQUILIBRIUM", store),
+                ("WORKGROUP_SIZE", WORKGROUP_SIZE.to_string()),
+            ],
+        ),
     )
 }
 
@@ -219,19 +225,22 @@ pub fn update_fields(layout: &PopulationLayout) -> String {
     let s = layout.buffers as u32;
     let load = load_at_cell(layout);
     let first_field = 1 + s;
-    fill(
-        UPDATE_FIELDS,
-        &[
-            ("COMMON", common()),
-            ("LATTICE_BINDINGS", bindings(layout, "lattice", 1, "read")),
-            ("FIELD_BINDING", first_field.to_string()),
-            ("FIELD_BINDING_1", (first_field + 1).to_string()),
-            ("FIELD_BINDING_2", (first_field + 2).to_string()),
-            ("FIELD_BINDING_3", (first_field + 3).to_string()),
-            ("LOAD_AT_CELL", load),
-            ("MOMENTS", moments()),
-            ("WORKGROUP_SIZE", WORKGROUP_SIZE.to_string()),
-        ],
+    with_storage(
+        layout,
+        fill(
+            UPDATE_FIELDS,
+            &[
+                ("COMMON", common()),
+                ("LATTICE_BINDINGS", bindings(layout, "lattice", 1, "read")),
+                ("FIELD_BINDING", first_field.to_string()),
+                ("FIELD_BINDING_1", (first_field + 1).to_string()),
+                ("FIELD_BINDING_2", (first_field + 2).to_string()),
+                ("FIELD_BINDING_3", (first_field + 3).to_string()),
+                ("LOAD_AT_CELL", load),
+                ("MOMENTS", moments()),
+                ("WORKGROUP_SIZE", WORKGROUP_SIZE.to_string()),
+            ],
+        ),
     )
 }
 
@@ -290,11 +299,15 @@ fn fill(template: &str, subs: &[(&str, String)]) -> String {
 
 /// One storage binding declaration per population buffer.
 fn bindings(layout: &PopulationLayout, name: &str, first: u32, access: &str) -> String {
+    let ty = match layout.storage {
+        Storage::F32 => "f32",
+        Storage::F16 => "f16",
+    };
     let mut s = String::new();
     for b in 0..layout.buffers as u32 {
         writeln!(
             s,
-            "@group(0) @binding({}) var<storage, {access}> {name}{b}: array<f32>;",
+            "@group(0) @binding({}) var<storage, {access}> {name}{b}: array<{ty}>;",
             first + b
         )
         .expect("write");
@@ -302,13 +315,39 @@ fn bindings(layout: &PopulationLayout, name: &str, first: u32, access: &str) -> 
     s
 }
 
-/// The storage expression of population `i` at `cell` (a WGSL expression; `n` is the cell count).
-fn access(layout: &PopulationLayout, name: &str, i: usize, cell: &str) -> String {
+/// The stored element of population `i` at `cell` (a WGSL lvalue; `n` is the cell count).
+fn element(layout: &PopulationLayout, name: &str, i: usize, cell: &str) -> String {
     let (b, o) = layout.slot(i);
     if o == 0 {
         format!("{name}{b}[{cell}]")
     } else {
         format!("{name}{b}[{o}u * n + {cell}]")
+    }
+}
+
+/// Population `i` at `cell` as an f32 deviation (a WGSL expression).
+fn access(layout: &PopulationLayout, name: &str, i: usize, cell: &str) -> String {
+    let e = element(layout, name, i, cell);
+    match layout.storage {
+        Storage::F32 => e,
+        Storage::F16 => format!("(f32({e}) * {})", f32_lit(1.0 / HALF_SCALE)),
+    }
+}
+
+/// The statement storing the f32 deviation `value` as population `i` at `cell`.
+fn store_to(layout: &PopulationLayout, name: &str, i: usize, cell: &str, value: &str) -> String {
+    let e = element(layout, name, i, cell);
+    match layout.storage {
+        Storage::F32 => format!("{e} = {value};"),
+        Storage::F16 => format!("{e} = f16({value} * {});", f32_lit(HALF_SCALE)),
+    }
+}
+
+/// The module source with the `enable f16;` directive its f16 bindings need, first.
+fn with_storage(layout: &PopulationLayout, source: String) -> String {
+    match layout.storage {
+        Storage::F32 => source,
+        Storage::F16 => format!("enable f16;\n\n{source}"),
     }
 }
 

@@ -157,6 +157,16 @@ impl Download {
         bytes: u64,
         read: impl FnOnce(&[f32]),
     ) -> Result<(), FluidError> {
+        self.read_bytes(gpu, bytes, |v| read(bytemuck::cast_slice(v)))
+    }
+
+    /// [`Download::read`] of the raw bytes.
+    pub fn read_bytes(
+        &self,
+        gpu: &GpuDevice,
+        bytes: u64,
+        read: impl FnOnce(&[u8]),
+    ) -> Result<(), FluidError> {
         let buffer = self
             .buffer
             .as_ref()
@@ -167,7 +177,7 @@ impl Download {
             let view = slice
                 .get_mapped_range()
                 .map_err(|e| FluidError::Gpu(format!("download is not mapped: {e}")))?;
-            read(bytemuck::cast_slice(&view));
+            read(&view);
         }
         buffer.unmap();
         Ok(())

@@ -26,7 +26,7 @@ use super::boundary::{
 use super::fluctuations::{Fluctuations, step_key};
 use super::{Fields, FluidError, FluidSetup, FluidSolver, Grid, Link, NodeChange, Relaxation};
 use crate::lattice::Q;
-use buffers::VALUE_BYTES;
+pub use buffers::{HALF_SCALE, Storage};
 use codegen::binding;
 use exchange::{Download, LinkExchange, MovingExchange};
 use kernels::{Kernels, bind, bind_in_order, dispatch_size};
@@ -88,6 +88,19 @@ pub struct GpuFluid {
     noise_step: u64,
 }
 
+/// Deviations as the bytes a population buffer stores, padded to whole 4-byte words.
+fn stored_bytes(storage: Storage, g: &[f64]) -> Vec<u8> {
+    let mut bytes: Vec<u8> = match storage {
+        Storage::F32 => g.iter().flat_map(|&v| (v as f32).to_le_bytes()).collect(),
+        Storage::F16 => g
+            .iter()
+            .flat_map(|&v| half::f16::from_f64(v * HALF_SCALE).to_le_bytes())
+            .collect(),
+    };
+    bytes.resize(bytes.len().next_multiple_of(4), 0);
+    bytes
+}
+
 /// The stream-collide bind groups: `[k]` reads lattice k and writes lattice 1 - k.
 fn stream_groups(
     device: &wgpu::Device,
@@ -133,6 +146,22 @@ impl GpuFluid {
 
     /// Builds the backend on an open device: a fluid at rest at the rest density.
     pub fn with_device(gpu: GpuDevice, setup: FluidSetup) -> Result<Self, FluidError> {
+        Self::with_storage(gpu, setup, Storage::F32)
+    }
+
+    /// [`GpuFluid::with_device`] with the populations stored in `storage`.
+    pub fn with_storage(
+        gpu: GpuDevice,
+        setup: FluidSetup,
+        storage: Storage,
+    ) -> Result<Self, FluidError> {
+        if storage == Storage::F16 && !gpu.shader_f16 {
+            return Err(FluidError::Gpu(format!(
+                "16-bit population storage needs the shader-f16 feature, which {} lacks; store \
+                 the populations in f32",
+                gpu.adapter.name
+            )));
+        }
         let grid = setup.grid;
         let n = grid.cells();
         if setup.solid.len() != n {
@@ -142,7 +171,8 @@ impl GpuFluid {
                 want: n,
             });
         }
-        let layout = PopulationLayout::plan(&grid, &MemoryLimits::from(&gpu.limits))?;
+        let layout =
+            PopulationLayout::plan_stored(&grid, &MemoryLimits::from(&gpu.limits), storage)?;
         let device = &gpu.device;
         // Allocation failures of a grid that passed the plan (device memory smaller than the
         // bindings allow) surface here, as OutOfMemory with the same figures.
@@ -163,7 +193,7 @@ impl GpuFluid {
         let lattices = [lattice("lattice A"), lattice("lattice B")];
         let oom = pollster::block_on(scope.pop());
         if oom.is_some() {
-            let needed = grid.population_bytes(VALUE_BYTES as usize);
+            let needed = grid.population_bytes(storage.value_bytes() as usize);
             return Err(FluidError::OutOfMemory {
                 cells: n,
                 needed,
@@ -617,7 +647,11 @@ impl FluidSolver for GpuFluid {
     }
 
     fn precision(&self) -> &'static str {
-        "f32"
+        // Collided in f32 either way; this is how the populations are kept.
+        match self.layout.storage {
+            Storage::F32 => "f32",
+            Storage::F16 => "f16",
+        }
     }
 
     fn device(&self) -> String {
@@ -830,18 +864,30 @@ impl FluidSolver for GpuFluid {
     fn populations(&mut self) -> Result<Vec<f64>, FluidError> {
         let n = self.layout.cells as usize;
         let mut out = vec![0.0; Q * n];
+        let storage = self.layout.storage;
         for b in 0..self.layout.buffers {
             let bytes = self.layout.buffer_bytes(b);
             let staging = self.download.buffer(&self.gpu.device, bytes);
             let mut enc = self.gpu.device.create_command_encoder(&Default::default());
             enc.copy_buffer_to_buffer(&self.lattices[self.current][b], 0, staging, 0, bytes);
             self.gpu.queue.submit([enc.finish()]);
-            let start = self.layout.directions_in(b).start * n;
-            self.download.read(&self.gpu, bytes, |v| {
-                for (d, s) in out[start..start + v.len()].iter_mut().zip(v) {
-                    *d = *s as f64;
-                }
-            })?;
+            let range = self.layout.directions_in(b);
+            let out = &mut out[range.start * n..range.end * n];
+            self.download
+                .read_bytes(&self.gpu, bytes, |v| match storage {
+                    Storage::F32 => {
+                        let v: &[f32] = bytemuck::cast_slice(v);
+                        for (d, s) in out.iter_mut().zip(v) {
+                            *d = *s as f64;
+                        }
+                    }
+                    Storage::F16 => {
+                        let v: &[u16] = bytemuck::cast_slice(v);
+                        for (d, s) in out.iter_mut().zip(v) {
+                            *d = half::f16::from_bits(*s).to_f64() / HALF_SCALE;
+                        }
+                    }
+                })?;
         }
         Ok(out)
     }
@@ -857,40 +903,37 @@ impl FluidSolver for GpuFluid {
         }
         for b in 0..self.layout.buffers {
             let r = self.layout.directions_in(b);
-            let values: Vec<f32> = g[r.start * n..r.end * n]
-                .iter()
-                .map(|&v| v as f32)
-                .collect();
-            self.gpu.queue.write_buffer(
-                &self.lattices[self.current][b],
-                0,
-                bytemuck::cast_slice(&values),
-            );
+            let bytes = stored_bytes(self.layout.storage, &g[r.start * n..r.end * n]);
+            self.gpu
+                .queue
+                .write_buffer(&self.lattices[self.current][b], 0, &bytes);
         }
         self.gpu.wait()
     }
 
     fn set_uniform_flow(&mut self, u: [f64; 3]) -> Result<(), FluidError> {
-        // One direction at a time, in f32: the host holds 4 bytes a cell, not the 152 of all
-        // populations in f64.
+        // One buffer at a time in the stored precision: the host holds at most one buffer's
+        // values (a few bytes a cell per direction), not the 152 bytes a cell of all populations
+        // in f64.
         let n = self.layout.cells as usize;
-        let mut values = vec![0f32; n];
         for b in 0..self.layout.buffers {
-            for (k, i) in self.layout.directions_in(b).enumerate() {
-                let g = crate::fluid::cpu::collide::equilibrium(i, 0.0, self.rho0, u) as f32;
-                for (v, solid) in values.iter_mut().zip(&self.solid) {
+            let range = self.layout.directions_in(b);
+            let mut values = vec![0.0f64; range.len() * n];
+            for (k, i) in range.enumerate() {
+                let g = crate::fluid::cpu::collide::equilibrium(i, 0.0, self.rho0, u);
+                for (v, solid) in values[k * n..(k + 1) * n].iter_mut().zip(&self.solid) {
                     *v = if *solid { 0.0 } else { g };
                 }
-                self.gpu.queue.write_buffer(
-                    &self.lattices[self.current][b],
-                    (k * n) as u64 * VALUE_BYTES,
-                    bytemuck::cast_slice(&values),
-                );
-                // Each write is staged until the next submission: wait, so that the staging
-                // memory does not grow to the whole lattice.
-                self.gpu.queue.submit([]);
-                self.gpu.wait()?;
             }
+            let bytes = stored_bytes(self.layout.storage, &values);
+            drop(values);
+            self.gpu
+                .queue
+                .write_buffer(&self.lattices[self.current][b], 0, &bytes);
+            // Each write is staged until the next submission: wait, so that the staging memory
+            // does not grow to the whole lattice.
+            self.gpu.queue.submit([]);
+            self.gpu.wait()?;
         }
         Ok(())
     }
