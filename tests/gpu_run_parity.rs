@@ -66,77 +66,17 @@ fn a_gpu_run_with_thermal_fluctuations_matches_the_cpu_run() {
     ));
 }
 
-/// 200 steps of `scene` on the CPU and on the GPU backend, both f32, compared cell by cell.
-fn check_run_parity(scene: &str) {
-    let plan = Plan::from_scene(&SceneSource::parse(scene, "parity.toml").expect("parses"))
-        .expect("valid");
-    let mut runs = Vec::new();
-    for choice in [BackendChoice::Cpu, BackendChoice::Gpu] {
-        let fluid = open_backend(&plan, choice).expect("backend opens");
-        let mut sim = Simulation::new(plan.clone(), fluid).expect("builds");
-        for _ in 0..200 {
-            sim.step().expect("stable");
-        }
-        runs.push(sim.diagnostics().expect("finite").1);
-    }
-    let (cpu, gpu) = (&runs[0], &runs[1]);
-    let umax = cpu
-        .velocity
-        .iter()
-        .flatten()
-        .fold(0.0f64, |m, v| m.max(v.abs()));
-    let worst = cpu
-        .velocity
-        .iter()
-        .flatten()
-        .zip(gpu.velocity.iter().flatten())
-        .map(|(a, b)| (a - b).abs())
-        .fold(0.0f64, f64::max);
-    // Both backends run in f32 here; differences are the reordering of f32 sums, measured at a
-    // few 1e-6 of max|u| in tests/gpu_scene_parity.rs, so 1e-4 max|u| has ample margin and still
-    // fails on any missing input (a lost wall speed or force changes u at 1e-1 max|u|).
-    println!(
-        "{}: worst velocity difference {:.2e} of max|u| {umax:.3e}",
-        plan.collision.name(),
-        worst / umax
-    );
-    assert!(
-        worst <= 1e-4 * umax,
-        "worst velocity difference {worst:e} against max|u| {umax:e}"
-    );
-    let worst_rho = cpu
-        .density
-        .iter()
-        .zip(&gpu.density)
-        .map(|(a, b)| (a - b).abs())
-        .fold(0.0f64, f64::max);
-    println!("worst density difference {worst_rho:.2e}");
-    assert!(worst_rho < 1e-6, "worst density difference {worst_rho:e}");
+fn plan_of(text: &str) -> Plan {
+    Plan::from_scene(&SceneSource::parse(text, "parity.toml").expect("parses")).expect("valid")
 }
 
-/// The same run with the GPU's populations stored in 16 bits, against the CPU in f32: what the
-/// storage costs in accuracy, measured. Each stored deviation is rounded to f16 times 2^12 every
-/// step; the flow's deviations (3 w c.u ~ 1e-3) are kept to about 2.4e-4 of themselves, 2e-7,
-/// and the 19 of a cell add that into the velocity every step, a random walk over 200 steps
-/// that the viscous decay bounds. Measured on lavapipe: 6.0e-4 of max|u| and 1.5e-6 in density;
-/// the bounds 3e-3 and 5e-6 are five and three times that, while a storage that lost the scale
-/// or the sign would be off by the whole flow.
-#[test]
-fn a_gpu_run_with_16_bit_storage_stays_close_to_the_f32_run() {
-    if gpu_support::gpu_or_skip("a_gpu_run_with_16_bit_storage_stays_close_to_the_f32_run")
-        .is_none()
-    {
-        return;
-    }
-    let plan_of = |text: &str| {
-        Plan::from_scene(&SceneSource::parse(text, "parity.toml").expect("parses")).expect("valid")
-    };
-    let cpu_plan = plan_of(SCENE);
-    let gpu_plan = plan_of(&SCENE.replace("precision = \"f32\"", "precision = \"f16\""));
+/// 200 steps of `cpu_plan` on the CPU backend and of `gpu_plan` on the GPU backend: the worst
+/// velocity difference over the CPU run's max|u|, and the worst density difference.
+fn compare_runs(cpu_plan: &Plan, gpu_plan: &Plan) -> (f64, f64) {
     let mut runs = Vec::new();
     for (plan, choice) in [
-        (&cpu_plan, BackendChoice::Cpu),
-        (&gpu_plan, BackendChoice::Gpu),
+        (cpu_plan, BackendChoice::Cpu),
+        (gpu_plan, BackendChoice::Gpu),
     ] {
         let fluid = open_backend(plan, choice).expect("backend opens");
         let mut sim = Simulation::new(plan.clone(), fluid).expect("builds");
@@ -165,12 +105,47 @@ fn a_gpu_run_with_16_bit_storage_stays_close_to_the_f32_run() {
         .map(|(a, b)| (a - b).abs())
         .fold(0.0f64, f64::max);
     println!(
-        "16-bit storage: worst velocity difference {:.2e} of max|u| {umax:.3e}, density {worst_rho:.2e}",
+        "{}: worst velocity difference {:.2e} of max|u| {umax:.3e}, density {worst_rho:.2e}",
+        cpu_plan.collision.name(),
         worst / umax
     );
+    (worst / umax, worst_rho)
+}
+
+/// 200 steps of `scene` on the CPU and on the GPU backend, both f32, compared cell by cell.
+fn check_run_parity(scene: &str) {
+    let plan = plan_of(scene);
+    let (worst, worst_rho) = compare_runs(&plan, &plan);
+    // Both backends run in f32 here; differences are the reordering of f32 sums, measured at a
+    // few 1e-6 of max|u| in tests/gpu_scene_parity.rs, so 1e-4 max|u| has ample margin and still
+    // fails on any missing input (a lost wall speed or force changes u at 1e-1 max|u|).
     assert!(
-        worst <= 3e-3 * umax,
-        "worst velocity difference {worst:e} against max|u| {umax:e}"
+        worst <= 1e-4,
+        "worst velocity difference {worst:e} of max|u|"
+    );
+    assert!(worst_rho < 1e-6, "worst density difference {worst_rho:e}");
+}
+
+/// The same run with the GPU's populations stored in 16 bits, against the CPU in f32: what the
+/// storage costs in accuracy, measured. Each stored deviation is rounded to f16 times 2^12 every
+/// step; the flow's deviations (3 w c.u ~ 1e-3) are kept to about 2.4e-4 of themselves, 2e-7,
+/// and the 19 of a cell add that into the velocity every step, a random walk over 200 steps
+/// that the viscous decay bounds. Measured on lavapipe: 6.0e-4 of max|u| and 1.5e-6 in density;
+/// the bounds 3e-3 and 5e-6 are five and three times that, while a storage that lost the scale
+/// or the sign would be off by the whole flow.
+#[test]
+fn a_gpu_run_with_16_bit_storage_stays_close_to_the_f32_run() {
+    if gpu_support::gpu_or_skip("a_gpu_run_with_16_bit_storage_stays_close_to_the_f32_run")
+        .is_none()
+    {
+        return;
+    }
+    let cpu_plan = plan_of(SCENE);
+    let gpu_plan = plan_of(&SCENE.replace("precision = \"f32\"", "precision = \"f16\""));
+    let (worst, worst_rho) = compare_runs(&cpu_plan, &gpu_plan);
+    assert!(
+        worst <= 3e-3,
+        "worst velocity difference {worst:e} of max|u|"
     );
     assert!(worst_rho < 5e-6, "worst density difference {worst_rho:e}");
 }
