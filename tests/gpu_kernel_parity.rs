@@ -58,6 +58,24 @@ fn setup(layout: &Layout, solid: &[bool], relaxation: Relaxation) -> FluidSetup 
     }
 }
 
+/// `assert_close` over the populations of the fluid cells only: solid cells are untouched on
+/// both sides of a stream-collide (the CPU output keeps the input there, the GPU's other lattice
+/// holds zeros).
+fn assert_fluid_cells_close(
+    what: &str,
+    grid: ciliasim::fluid::Grid,
+    solid: &[bool],
+    want: &[f64],
+    got: &[f64],
+    tol: f64,
+) {
+    let n = grid.cells();
+    let fluid: Vec<usize> = (0..19 * n).filter(|k| !solid[k % n]).collect();
+    let pick = |v: &[f64]| fluid.iter().map(|&k| v[k]).collect::<Vec<_>>();
+    let at = population_index(grid);
+    assert_close(what, &pick(want), &pick(got), tol, |k| at(fluid[k]));
+}
+
 fn operators() -> [Collision; 4] {
     [
         Collision::Bgk { tau: 0.8 },
@@ -94,18 +112,13 @@ fn stream_collide_matches_its_cpu_twin_for_every_operator() {
         let got = gpu.populations().expect("read back");
         let mut want = g.clone();
         stream_collide::stream_collide(&grid, &solid, &g, &mut want, &relax, RHO0, FORCE);
-        // Solid cells are untouched on both sides: the CPU output keeps the input there, the GPU's
-        // other lattice holds zeros; compare fluid cells only.
-        let n = grid.cells();
-        let fluid: Vec<usize> = (0..19 * n).filter(|k| !solid[k % n]).collect();
-        let pick = |v: &[f64]| fluid.iter().map(|&k| v[k]).collect::<Vec<_>>();
-        let at = population_index(grid);
-        assert_close(
+        assert_fluid_cells_close(
             &format!("stream_collide {}", op.name()),
-            &pick(&want),
-            &pick(&got),
+            grid,
+            &solid,
+            &want,
+            &got,
             TOL,
-            |k| at(fluid[k]),
         );
         device = gpu.into_device();
     }
@@ -237,21 +250,18 @@ fn thermal_stream_collide_matches_its_cpu_twin() {
         );
         let mut plain = g.clone();
         stream_collide::stream_collide(&grid, &solid, &g, &mut plain, &relax, RHO0, FORCE);
-        let n = grid.cells();
-        let fluid: Vec<usize> = (0..19 * n).filter(|k| !solid[k % n]).collect();
-        let pick = |v: &[f64]| fluid.iter().map(|&k| v[k]).collect::<Vec<_>>();
-        let at = population_index(grid);
-        assert_close(
+        assert_fluid_cells_close(
             &format!("thermal stream_collide {}", op.name()),
-            &pick(&want),
-            &pick(&got),
+            grid,
+            &solid,
+            &want,
+            &got,
             TOL,
-            |k| at(fluid[k]),
         );
-        let noise_size = pick(&want)
-            .iter()
-            .zip(pick(&plain))
-            .map(|(a, b)| (a - b).abs())
+        let n = grid.cells();
+        let noise_size = (0..19 * n)
+            .filter(|k| !solid[k % n])
+            .map(|k| (want[k] - plain[k]).abs())
             .fold(0.0, f64::max);
         assert!(
             noise_size > 1e-3,
@@ -319,16 +329,13 @@ fn stream_collide_with_16_bit_storage_matches_its_cpu_twin() {
         let got = gpu.populations().expect("read back");
         let mut want = g.clone();
         stream_collide::stream_collide(&grid, &solid, &g, &mut want, &relax, RHO0, FORCE);
-        let n = grid.cells();
-        let fluid: Vec<usize> = (0..19 * n).filter(|k| !solid[k % n]).collect();
-        let pick = |v: &[f64]| fluid.iter().map(|&k| v[k]).collect::<Vec<_>>();
-        let at = population_index(grid);
-        assert_close(
+        assert_fluid_cells_close(
             &format!("16-bit stream_collide {}", op.name()),
-            &pick(&want),
-            &pick(&got),
+            grid,
+            &solid,
+            &want,
+            &got,
             tol,
-            |k| at(fluid[k]),
         );
         device = gpu.into_device();
     }
