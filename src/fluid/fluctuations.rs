@@ -53,8 +53,9 @@ pub struct Fluctuations {
 pub const MAX_KT_OVER_RHO: f64 = 1e-2;
 
 impl Fluctuations {
-    /// Checks k_B T against `rho0` and the operator; the reason when it is refused.
-    pub fn check(&self, rho0: f64, relaxation: &Relaxation) -> Result<(), String> {
+    /// Checks k_B T against `rho0` and the operator: the amplitudes of the operator's modes, or
+    /// the reason it is refused.
+    pub fn check(&self, rho0: f64, relaxation: &Relaxation) -> Result<NoiseModes, String> {
         if !(self.kt.is_finite() && self.kt > 0.0) {
             return Err(format!("kT = {} must be positive and finite", self.kt));
         }
@@ -65,7 +66,7 @@ impl Fluctuations {
                 self.kt
             ));
         }
-        NoiseModes::of(relaxation).map(|_| ())
+        NoiseModes::of(relaxation)
     }
 }
 

@@ -309,10 +309,9 @@ impl<T: Real> FluidSolver for CpuFluid<T> {
         self.fluctuations = match fluctuations {
             None => None,
             Some(f) => {
-                f.check(self.rho0, &self.relaxation)
+                let modes = f
+                    .check(self.rho0, &self.relaxation)
                     .map_err(FluidError::Fluctuations)?;
-                // `check` refused the operators without modes.
-                let modes = NoiseModes::of(&self.relaxation).map_err(FluidError::Fluctuations)?;
                 Some((f, modes))
             }
         };

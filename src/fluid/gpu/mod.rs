@@ -89,12 +89,11 @@ pub struct GpuFluid {
 }
 
 /// Deviations as the bytes a population buffer stores, padded to whole 4-byte words.
-fn stored_bytes(storage: Storage, g: &[f64]) -> Vec<u8> {
+fn stored_bytes(storage: Storage, g: impl Iterator<Item = f64>) -> Vec<u8> {
     let mut bytes: Vec<u8> = match storage {
-        Storage::F32 => g.iter().flat_map(|&v| (v as f32).to_le_bytes()).collect(),
+        Storage::F32 => g.flat_map(|v| (v as f32).to_le_bytes()).collect(),
         Storage::F16 => g
-            .iter()
-            .flat_map(|&v| half::f16::from_f64(v * HALF_SCALE).to_le_bytes())
+            .flat_map(|v| half::f16::from_f64(v * HALF_SCALE).to_le_bytes())
             .collect(),
     };
     bytes.resize(bytes.len().next_multiple_of(4), 0);
@@ -903,7 +902,8 @@ impl FluidSolver for GpuFluid {
         }
         for b in 0..self.layout.buffers {
             let r = self.layout.directions_in(b);
-            let bytes = stored_bytes(self.layout.storage, &g[r.start * n..r.end * n]);
+            let values = g[r.start * n..r.end * n].iter().copied();
+            let bytes = stored_bytes(self.layout.storage, values);
             self.gpu
                 .queue
                 .write_buffer(&self.lattices[self.current][b], 0, &bytes);
@@ -912,21 +912,16 @@ impl FluidSolver for GpuFluid {
     }
 
     fn set_uniform_flow(&mut self, u: [f64; 3]) -> Result<(), FluidError> {
-        // One buffer at a time in the stored precision: the host holds at most one buffer's
-        // values (a few bytes a cell per direction), not the 152 bytes a cell of all populations
-        // in f64.
-        let n = self.layout.cells as usize;
+        // One buffer at a time, formed straight in the stored precision: the host holds one
+        // buffer's stored bytes (4 or 2 bytes a cell per direction it holds), not the 152 bytes
+        // a cell of all populations in f64.
+        let (rho0, solid) = (self.rho0, &self.solid);
         for b in 0..self.layout.buffers {
-            let range = self.layout.directions_in(b);
-            let mut values = vec![0.0f64; range.len() * n];
-            for (k, i) in range.enumerate() {
-                let g = crate::fluid::cpu::collide::equilibrium(i, 0.0, self.rho0, u);
-                for (v, solid) in values[k * n..(k + 1) * n].iter_mut().zip(&self.solid) {
-                    *v = if *solid { 0.0 } else { g };
-                }
-            }
-            let bytes = stored_bytes(self.layout.storage, &values);
-            drop(values);
+            let values = self.layout.directions_in(b).flat_map(|i| {
+                let g = crate::fluid::cpu::collide::equilibrium(i, 0.0, rho0, u);
+                solid.iter().map(move |s| if *s { 0.0 } else { g })
+            });
+            let bytes = stored_bytes(self.layout.storage, values);
             self.gpu
                 .queue
                 .write_buffer(&self.lattices[self.current][b], 0, &bytes);
