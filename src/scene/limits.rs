@@ -207,7 +207,7 @@ impl MemoryEstimate {
     /// The host side of a GPU run's fluid of `cells` cells: the masks and the field read-backs
     /// (the populations are on the device), and the f64 population copy with its f32 staging that
     /// the last step's whole-state check and checkpoints pass through (the initial flow is built
-    /// on the device side one direction at a time, `FluidSolver::set_uniform_flow`).
+    /// straight into each device buffer's stored bytes, `FluidSolver::set_uniform_flow`).
     pub fn gpu_host(cells: u64) -> Self {
         Self {
             fluid: cells.saturating_mul(GPU_HOST_FIELD_BYTES_PER_CELL),
