@@ -60,7 +60,7 @@ impl Layout {
         for a in 0..3 {
             let n = self.size[a] as i64;
             c[a] = if self.periodic[a] {
-                ijk[a].rem_euclid(n) as usize
+                super::wrap(ijk[a], n as usize)
             } else if (0..n).contains(&ijk[a]) {
                 ijk[a] as usize
             } else {

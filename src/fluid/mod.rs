@@ -71,7 +71,7 @@ impl Grid {
     /// Walls are represented by solid cells, so the wrap is only ever taken on periodic axes.
     pub fn offset(&self, cell: usize, d: [i32; 3]) -> usize {
         let [x, y, z] = self.coords(cell);
-        let w = |v: usize, dv: i32, n: usize| (v as i64 + dv as i64).rem_euclid(n as i64) as usize;
+        let w = |v: usize, dv: i32, n: usize| wrap(v as i64 + dv as i64, n);
         self.index(
             w(x, d[0], self.nx),
             w(y, d[1], self.ny),
@@ -82,6 +82,23 @@ impl Grid {
     /// Bytes of population storage for two copies (the ping-pong pair) at `bytes_per_value`.
     pub fn population_bytes(&self, bytes_per_value: usize) -> u64 {
         2 * Q as u64 * self.cells() as u64 * bytes_per_value as u64
+    }
+}
+
+/// `v` wrapped periodically into 0..n (n > 0). Coordinates one period or less outside, which are
+/// all the lattice's offsets make, wrap with a comparison; only farther ones pay for a division
+/// (the coupling wraps every link end it finds, and the division was its costliest operation).
+#[inline]
+pub fn wrap(v: i64, n: usize) -> usize {
+    let n = n as i64;
+    if (0..n).contains(&v) {
+        v as usize
+    } else if (-n..0).contains(&v) {
+        (v + n) as usize
+    } else if (n..n.saturating_mul(2)).contains(&v) {
+        (v - n) as usize
+    } else {
+        v.rem_euclid(n) as usize
     }
 }
 
@@ -339,5 +356,48 @@ pub trait FluidSolver {
     /// How often the host has waited for the device so far (zero for a backend on the host).
     fn host_waits(&self) -> HostWaits {
         HostWaits::default()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The comparison wrap gives Euclid's remainder everywhere: near the period, far from it, and
+    /// at the ends of i64 (where `v + n` or `v - n` would overflow if the range tests let them by).
+    #[test]
+    fn wrap_is_the_euclidean_remainder() {
+        for n in [1usize, 2, 3, 7, 64] {
+            let ni = n as i64;
+            let near = -3 * ni..=3 * ni;
+            let far = [
+                i64::MIN,
+                i64::MIN + 1,
+                -1_000_003,
+                1_000_003,
+                i64::MAX - 1,
+                i64::MAX,
+            ];
+            for v in near.chain(far) {
+                assert_eq!(wrap(v, n), v.rem_euclid(ni) as usize, "v = {v}, n = {n}");
+            }
+        }
+    }
+
+    /// Offsets of a lattice direction, and long ones, wrap on every axis like the coordinates.
+    #[test]
+    fn offset_wraps_each_axis() {
+        let g = Grid::new(5, 4, 3);
+        for cell in 0..g.cells() {
+            let [x, y, z] = g.coords(cell);
+            for d in [[1, 0, 0], [-1, -1, 0], [0, 1, -1], [-1, 1, 1], [11, -9, 7]] {
+                let want = g.index(
+                    (x as i64 + d[0] as i64).rem_euclid(5) as usize,
+                    (y as i64 + d[1] as i64).rem_euclid(4) as usize,
+                    (z as i64 + d[2] as i64).rem_euclid(3) as usize,
+                );
+                assert_eq!(g.offset(cell, d), want, "cell {cell}, offset {d:?}");
+            }
+        }
     }
 }
