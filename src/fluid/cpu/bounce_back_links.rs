@@ -43,15 +43,22 @@ fn reflect<T: Real>(
     let c = link.cell;
     let i = link.dir as usize;
     let k = OPPOSITE[i];
-    let mut drho = T::zero();
-    for d in 0..Q {
-        drho = drho + read(d, c);
-    }
-    let rho = rho0 + drho;
     let ci = C[i];
     let cu = T::of(ci[0] as f64) * T::of(link.wall_velocity[0] as f64)
         + T::of(ci[1] as f64) * T::of(link.wall_velocity[1] as f64)
         + T::of(ci[2] as f64) * T::of(link.wall_velocity[2] as f64);
+    // The density enters only the moving-wall term. A wall at rest along c_i (every fixed wall
+    // at rest) skips its 19 scattered loads: the term is then an exact zero, which leaves the
+    // reflected value as it was (x - 0 = x).
+    let rho = if cu == T::zero() {
+        rho0
+    } else {
+        let mut drho = T::zero();
+        for d in 0..Q {
+            drho = drho + read(d, c);
+        }
+        rho0 + drho
+    };
     let w = T::of(W[i]);
     let q = T::of(link.q as f64);
     let half = T::of(0.5);
