@@ -137,6 +137,15 @@ struct ChunkScratch {
     starts: Vec<Option<(u32, u32)>>,
 }
 
+/// The links (with their owners) made from one run of kept crossings, and the crossings of that
+/// run that a fixed wall nearer along the link shadows.
+#[derive(Debug, Default)]
+struct AssemblyRun {
+    links: Vec<Link>,
+    owners: Vec<Owner>,
+    shadowed: usize,
+}
+
 /// How far (in cells) a body's nodes may move from where its candidate segments were found
 /// before they are found again: a larger margin means fewer searches and more candidates each
 /// step. A quarter cell lets a cilium tip beating at 3e-3 cells a step keep them for some 80
@@ -155,8 +164,14 @@ pub struct Coupling {
     max_step: f64,
     triangles: Vec<Vec<Triangle>>,
     cover: CoverState,
-    hits: Vec<ColumnHit>,
+    /// Per body, the column crossings and covered cells of its last cover.
+    body_cover: Vec<(Vec<ColumnHit>, Vec<Covered>)>,
     chunks: Vec<ChunkScratch>,
+    /// Per body, whether its candidates are found again this step; and the chunks of triangles
+    /// (body, stale, first, end) the crossings are found in. Kept, like all scratch here.
+    stale: Vec<bool>,
+    work: Vec<(u32, bool, usize, usize)>,
+    assembly: Vec<AssemblyRun>,
     table: CrossingTable,
     links: Vec<Link>,
     link_owners: Vec<Owner>,
@@ -203,8 +218,11 @@ impl Coupling {
                 slot: vec![0; layout.grid.cells()],
                 ..CoverState::default()
             },
-            hits: Vec::new(),
+            body_cover: Vec::new(),
             chunks: Vec::new(),
+            stale: Vec::new(),
+            work: Vec::new(),
+            assembly: Vec::new(),
             table: CrossingTable::default(),
             links: Vec::new(),
             link_owners: Vec::new(),
@@ -352,17 +370,25 @@ impl Coupling {
     }
 
     fn update_cover(&mut self, bodies: &[BodySurface]) {
+        // The bodies are covered in parallel, each into its own scratch, and joined in body
+        // order: the list a single pass over the bodies would make.
+        if self.body_cover.len() < self.triangles.len() {
+            self.body_cover
+                .resize_with(self.triangles.len(), Default::default);
+        }
+        let (layout, fixed_solid) = (&self.layout, &self.fixed_solid);
+        self.body_cover
+            .par_iter_mut()
+            .zip(self.triangles.par_iter())
+            .enumerate()
+            .for_each(|(b, ((hits, covered), tris))| {
+                covered.clear();
+                cover_body(layout, fixed_solid, b as u32, tris, hits, covered);
+            });
         let cs = &mut self.cover;
         cs.next.clear();
-        for (b, tris) in self.triangles.iter().enumerate() {
-            cover_body(
-                &self.layout,
-                &self.fixed_solid,
-                b as u32,
-                tris,
-                &mut self.hits,
-                &mut cs.next,
-            );
+        for (_, covered) in &self.body_cover[..self.triangles.len()] {
+            cs.next.extend_from_slice(covered);
         }
         // New coverings, and the cells still covered; a cell two bodies cover belongs to the
         // first.
@@ -439,29 +465,33 @@ impl Coupling {
     /// the crossings of a full scan exactly, in the same order (tested against it).
     fn update_links(&mut self, bodies: &[BodySurface]) {
         const CHUNK: usize = 256;
-        let stale: Vec<bool> = (0..bodies.len())
-            .map(|b| self.candidates_stale(b, bodies[b].positions))
-            .collect();
-        self.candidate_searches += stale.iter().filter(|s| **s).count() as u64;
-        let work: Vec<(u32, bool, &[Triangle])> = self
-            .triangles
-            .iter()
-            .enumerate()
-            .flat_map(|(b, t)| t.chunks(CHUNK).map(move |c| (b as u32, c)))
-            .map(|(b, c)| (b, stale[b as usize], c))
-            .collect();
-        if self.chunks.len() < work.len() {
-            self.chunks.resize_with(work.len(), Default::default);
+        self.stale.clear();
+        for (b, body) in bodies.iter().enumerate() {
+            let stale = self.candidates_stale(b, body.positions);
+            self.stale.push(stale);
         }
-        let layout = &self.layout;
-        self.chunks[..work.len()]
+        self.candidate_searches += self.stale.iter().filter(|s| **s).count() as u64;
+        self.work.clear();
+        for (b, tris) in self.triangles.iter().enumerate() {
+            for from in (0..tris.len()).step_by(CHUNK) {
+                let to = (from + CHUNK).min(tris.len());
+                self.work.push((b as u32, self.stale[b], from, to));
+            }
+        }
+        let parts = self.work.len();
+        if self.chunks.len() < parts {
+            self.chunks.resize_with(parts, Default::default);
+        }
+        let (layout, triangles) = (&self.layout, &self.triangles);
+        self.chunks[..parts]
             .par_iter_mut()
-            .zip(work.par_iter())
-            .for_each(|(scratch, (body, stale, tris))| {
-                if *stale || scratch.starts.len() != tris.len() {
+            .zip(self.work.par_iter())
+            .for_each(|(scratch, &(body, stale, from, to))| {
+                let tris = &triangles[body as usize][from..to];
+                if stale || scratch.starts.len() != tris.len() {
                     scratch.candidates.clear();
                     scratch.starts.clear();
-                    for t in *tris {
+                    for t in tris {
                         let from = scratch.candidates.len() as u32;
                         let found =
                             triangle_candidates(t, CANDIDATE_MARGIN, &mut scratch.candidates);
@@ -475,14 +505,14 @@ impl Coupling {
                     match range {
                         Some((a, b)) => candidate_crossings(
                             layout,
-                            *body,
+                            body,
                             t,
                             &scratch.candidates[*a as usize..*b as usize],
                             &mut scratch.out,
                         ),
                         None => triangle_crossings(
                             layout,
-                            *body,
+                            body,
                             t,
                             &mut scratch.sides,
                             &mut scratch.out,
@@ -490,48 +520,77 @@ impl Coupling {
                     }
                 }
             });
-        let expected: usize = self.chunks[..work.len()].iter().map(|c| c.out.len()).sum();
+        let expected: usize = self.chunks[..parts].iter().map(|c| c.out.len()).sum();
         self.table.reset(expected);
-        for scratch in &self.chunks[..work.len()] {
+        for scratch in &self.chunks[..parts] {
             for c in &scratch.out {
                 self.table.insert(*c);
             }
         }
-        let grid = self.grid();
+        self.assemble_links(bodies);
+    }
+
+    /// Turns the kept crossings into the step's links, in the table's order: in parallel over
+    /// fixed runs of crossings, each into its own scratch, which are then joined in order, so the
+    /// list is the one a single pass would make.
+    fn assemble_links(&mut self, bodies: &[BodySurface]) {
+        const RUN: usize = 2048;
+        let crossings = self.table.crossings();
+        let parts = crossings.len().div_ceil(RUN);
+        if self.assembly.len() < parts {
+            self.assembly.resize_with(parts, Default::default);
+        }
+        let grid = self.layout.grid;
+        let (fixed_solid, cover, table) = (&self.fixed_solid, &self.cover.slot, &self.table);
+        let obstacle_q = &self.obstacle_q;
+        let is_fluid = |cell: usize| !fixed_solid[cell] && cover[cell] == 0;
+        self.assembly[..parts]
+            .par_iter_mut()
+            .zip(crossings.par_chunks(RUN))
+            .for_each(|(run, crossings)| {
+                run.links.clear();
+                run.owners.clear();
+                run.shadowed = 0;
+                for c in crossings {
+                    let cell = c.cell() as usize;
+                    if !c.entering || !is_fluid(cell) {
+                        continue;
+                    }
+                    let i = c.dir();
+                    let ci = C[i];
+                    let target = grid.offset(cell, ci);
+                    if fixed_solid[target] {
+                        let wall = obstacle_q.get(&c.key).copied().unwrap_or(0.5);
+                        if wall <= c.q {
+                            run.shadowed += 1;
+                            continue;
+                        }
+                    }
+                    let up = grid.offset(cell, [-ci[0], -ci[1], -ci[2]]);
+                    let upstream = if is_fluid(up) && !table.contains(key(up, i)) {
+                        up as u32
+                    } else {
+                        NO_UPSTREAM
+                    };
+                    let u = Self::velocity_at(bodies, &c.owner);
+                    run.links.push(Link {
+                        cell: cell as u32,
+                        dir: i as u32,
+                        upstream,
+                        target: target as u32,
+                        wall_velocity: [u.x as f32, u.y as f32, u.z as f32],
+                        q: c.q,
+                    });
+                    run.owners.push(c.owner);
+                }
+            });
         self.links.clear();
         self.link_owners.clear();
         self.stats.shadowed_by_walls = 0;
-        for c in self.table.crossings() {
-            let cell = c.cell() as usize;
-            if !c.entering || !self.is_fluid(cell) {
-                continue;
-            }
-            let i = c.dir();
-            let ci = C[i];
-            let target = grid.offset(cell, ci);
-            if self.fixed_solid[target] {
-                let wall = self.obstacle_q.get(&c.key).copied().unwrap_or(0.5);
-                if wall <= c.q {
-                    self.stats.shadowed_by_walls += 1;
-                    continue;
-                }
-            }
-            let up = grid.offset(cell, [-ci[0], -ci[1], -ci[2]]);
-            let upstream = if self.is_fluid(up) && !self.table.contains(key(up, i)) {
-                up as u32
-            } else {
-                NO_UPSTREAM
-            };
-            let u = Self::velocity_at(bodies, &c.owner);
-            self.links.push(Link {
-                cell: cell as u32,
-                dir: i as u32,
-                upstream,
-                target: target as u32,
-                wall_velocity: [u.x as f32, u.y as f32, u.z as f32],
-                q: c.q,
-            });
-            self.link_owners.push(c.owner);
+        for run in &self.assembly[..parts] {
+            self.links.extend_from_slice(&run.links);
+            self.link_owners.extend_from_slice(&run.owners);
+            self.stats.shadowed_by_walls += run.shadowed;
         }
         self.stats.links = self.links.len();
     }

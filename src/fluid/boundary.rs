@@ -9,6 +9,7 @@
 use super::{FluidError, Grid, Link, NO_UPSTREAM, NodeChange, UNCOVERED};
 use crate::fluid::COVERED;
 use crate::lattice::{C, Q};
+use rayon::prelude::*;
 
 /// A link list that passed validation against the solid mask of the moment it was checked.
 /// Constructed only by [`check_fixed_links`] and [`MovingLinkChecker::check`].
@@ -126,9 +127,17 @@ impl MovingLinkChecker {
         links: &[Link],
         out: &mut CheckedLinks,
     ) -> Result<(), FluidError> {
+        // The checks of each link alone run in parallel; the first link that fails is the one
+        // reported, as a single pass would.
+        if let Some(e) = links
+            .par_iter()
+            .enumerate()
+            .find_map_first(|(index, l)| check_link(grid, solid, index, l).err())
+        {
+            return Err(e);
+        }
         let result = (|| {
             for (index, l) in links.iter().enumerate() {
-                check_link(grid, solid, index, l)?;
                 if !self.seen.insert(grid, l.cell, l.dir) {
                     return Err(bad(
                         index,
