@@ -164,6 +164,17 @@ fn main() -> Result<()> {
     }
     env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("warn")).init();
     let cli = Cli::parse();
+    // The command runs on a worker of the thread pool rather than beside it: a parallel loop
+    // called from outside the pool hands its work over and sleeps until it is done, and on the
+    // 2-core reference machine waking the pool that way cost 100-200 us a loop after a serial
+    // stretch (40 us from inside the pool), of which a coupled step runs about ten.
+    let pool = rayon::ThreadPoolBuilder::new()
+        .build()
+        .context("could not start the thread pool")?;
+    pool.install(|| dispatch(cli))
+}
+
+fn dispatch(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Run(args) => run(args),
         Command::Check { scene } => check(scene),
