@@ -245,7 +245,21 @@ enum Runner {
 }
 
 impl Runner {
-    fn open(backend: BenchBackend, setup: FluidSetup) -> Result<Self, FluidError> {
+    /// The backend on `setup`; a GPU one with its stream-collide in workgroups of `workgroup`
+    /// threads when given (otherwise its adapter's default).
+    fn open(
+        backend: BenchBackend,
+        setup: FluidSetup,
+        workgroup: Option<u32>,
+    ) -> Result<Self, FluidError> {
+        let mut runner = Self::open_default(backend, setup)?;
+        if let (Runner::Gpu(g), Some(w)) = (&mut runner, workgroup) {
+            g.set_stream_workgroup(w)?;
+        }
+        Ok(runner)
+    }
+
+    fn open_default(backend: BenchBackend, setup: FluidSetup) -> Result<Self, FluidError> {
         Ok(match backend {
             BenchBackend::CpuF32 => Runner::Cpu(Box::new(CpuFluid::<f32>::new(setup)?)),
             BenchBackend::CpuF64 => Runner::Cpu(Box::new(CpuFluid::<f64>::new(setup)?)),
@@ -263,7 +277,7 @@ impl Runner {
     fn describe(&self) -> String {
         match self {
             Runner::Cpu(s) => s.describe(),
-            Runner::Gpu(g) => g.adapter_info().to_string(),
+            Runner::Gpu(g) => format!("{}, workgroup {}", g.adapter_info(), g.stream_workgroup()),
         }
     }
 
@@ -287,7 +301,29 @@ pub fn measure(
     warmup_steps: usize,
     min_seconds: f64,
 ) -> Result<BenchRow, BenchError> {
+    measure_workgroup(backend, size, collision, warmup_steps, min_seconds, None)
+}
+
+/// [`measure`], with a GPU backend's stream-collide in workgroups of `workgroup` threads (its
+/// adapter's default when `None`); a workgroup for a CPU backend is refused.
+pub fn measure_workgroup(
+    backend: BenchBackend,
+    size: [usize; 3],
+    collision: Collision,
+    warmup_steps: usize,
+    min_seconds: f64,
+    workgroup: Option<u32>,
+) -> Result<BenchRow, BenchError> {
     check_grid(backend, size)?;
+    if workgroup.is_some() && !backend.is_gpu() {
+        return Err(BenchError::Invalid {
+            size,
+            reason: format!(
+                "a workgroup size applies to the GPU backends only, not {}",
+                backend.name()
+            ),
+        });
+    }
     if !(min_seconds > 0.0 && min_seconds <= MAX_SECONDS) {
         return Err(BenchError::Invalid {
             size,
@@ -298,7 +334,7 @@ pub fn measure(
     }
     let setup = scene(size, collision);
     let cells = setup.grid.cells();
-    let mut runner = Runner::open(backend, setup)?;
+    let mut runner = Runner::open(backend, setup, workgroup)?;
     runner.run(warmup_steps.max(1))?;
     // Calibrate a batch to about a tenth of the measurement, then run whole batches.
     let t = Instant::now();

@@ -76,7 +76,8 @@ enum Command {
     },
     /// Measure fluid throughput (MLUPS and achieved bandwidth) per backend, grid and operator.
     Bench {
-        /// Backends: any of cpu-f32, cpu-f64, gpu (default: all that are available).
+        /// Backends: any of cpu-f32, cpu-f64, gpu, gpu-f16 (default: cpu-f32, cpu-f64 and gpu
+        /// where there is an adapter).
         #[arg(long, value_delimiter = ',')]
         backend: Vec<String>,
         /// Cubic grid edges, e.g. 64,96,140 (default 64,96,140).
@@ -99,6 +100,11 @@ enum Command {
         /// Timed steps of `--scene` (after 20 warm-up steps).
         #[arg(long, default_value_t = 200)]
         steps: u64,
+        /// GPU backends: time the stream-collide kernel in each of these workgroup sizes
+        /// (powers of two from 32 to the adapter's limit), one row each, instead of the
+        /// adapter's default; `all` for 32,64,128,256.
+        #[arg(long, value_delimiter = ',')]
+        workgroup: Vec<String>,
     },
     /// Run a study of the numerics: `accuracy` runs reference problems across resolution, wall
     /// scheme, collision operator, precision, substeps, surface weighting and backend, and writes
@@ -195,9 +201,13 @@ fn dispatch(cli: Cli) -> Result<()> {
             roofline,
             scene,
             steps,
+            workgroup,
         } => match scene {
+            Some(_) if !workgroup.is_empty() => {
+                bail!("--workgroup times the fluid box; it cannot be combined with --scene")
+            }
             Some(scene) => run_scene_bench(backend, &scene, steps),
-            None => run_bench(backend, size, collision, seconds, roofline),
+            None => run_bench(backend, size, collision, seconds, roofline, workgroup),
         },
         Command::Study { which } => study(which),
     }
@@ -345,6 +355,9 @@ fn check(scene: Option<PathBuf>) -> Result<()> {
             f.seed,
             (f.kt / plan.rho0).sqrt()
         );
+    }
+    if let Some(w) = plan.workgroup {
+        println!("workgroup  {w} threads per stream-collide workgroup on the GPU backend");
     }
     println!("obstacles  {}", plan.shapes.len());
     if let Some(b) = &plan.bodies {
@@ -743,8 +756,10 @@ fn run_bench(
     collisions: Vec<String>,
     seconds: f64,
     roofline: bool,
+    workgroups: Vec<String>,
 ) -> Result<()> {
     use ciliasim::bench::{BenchBackend, BenchConfig, BenchRow};
+    let workgroups = parse_workgroups(&workgroups)?;
     use ciliasim::fluid::Collision;
     let mut cfg = BenchConfig::default();
     if !backends.is_empty() {
@@ -755,6 +770,12 @@ fn run_bench(
     } else if ciliasim::fluid::gpu::list_adapters().is_empty() {
         eprintln!("no GPU adapter: benchmarking the CPU backend only");
         cfg.backends.retain(|b| !b.is_gpu());
+    }
+    if !workgroups.is_empty() && !cfg.backends.iter().any(|b| b.is_gpu()) {
+        bail!(
+            "--workgroup sizes the GPU's stream-collide kernel and applies to the GPU backends \
+             only; none of the backends benchmarked is one (add --backend gpu)"
+        );
     }
     if !sizes.is_empty() {
         cfg.sizes = sizes.iter().map(|&n| [n, n, n]).collect();
@@ -825,26 +846,59 @@ fn run_bench(
     for &size in &cfg.sizes {
         for &collision in &cfg.collisions {
             for &backend in &cfg.backends {
-                let row = ciliasim::bench::measure(
-                    backend,
-                    size,
-                    collision,
-                    cfg.warmup_steps,
-                    cfg.min_seconds,
-                )
-                .with_context(|| format!("benchmark of {} at {size:?}", backend.name()))?;
-                let bw = if backend.is_gpu() { gpu_bw } else { cpu_bw };
-                match bw {
-                    Some(bw) => {
-                        let top = ciliasim::bench::roofline_mlups(bw, backend.value_bytes());
-                        println!("{row}  {top:>8.1}  {:>6.1} %", 100.0 * row.mlups / top);
+                // A CPU backend has no workgroup; a GPU one runs each size asked for.
+                let sizes: Vec<Option<u32>> = if backend.is_gpu() && !workgroups.is_empty() {
+                    workgroups.iter().map(|&w| Some(w)).collect()
+                } else {
+                    vec![None]
+                };
+                for workgroup in sizes {
+                    let row = ciliasim::bench::measure_workgroup(
+                        backend,
+                        size,
+                        collision,
+                        cfg.warmup_steps,
+                        cfg.min_seconds,
+                        workgroup,
+                    )
+                    .with_context(|| format!("benchmark of {} at {size:?}", backend.name()))?;
+                    let bw = if backend.is_gpu() { gpu_bw } else { cpu_bw };
+                    match bw {
+                        Some(bw) => {
+                            let top = ciliasim::bench::roofline_mlups(bw, backend.value_bytes());
+                            println!("{row}  {top:>8.1}  {:>6.1} %", 100.0 * row.mlups / top);
+                        }
+                        None => println!("{row}"),
                     }
-                    None => println!("{row}"),
                 }
             }
         }
     }
     Ok(())
+}
+
+/// The sizes of `bench --workgroup`: `all` for the candidates, otherwise numbers (each checked
+/// against the adapter when its backend opens). At most 16, so a list cannot set the run's length.
+fn parse_workgroups(list: &[String]) -> Result<Vec<u32>> {
+    use ciliasim::fluid::gpu::workgroup::CANDIDATES;
+    if list.iter().any(|w| w == "all") {
+        return Ok(CANDIDATES.to_vec());
+    }
+    if list.len() > 16 {
+        bail!(
+            "--workgroup lists {} sizes; at most 16 are allowed",
+            list.len()
+        );
+    }
+    list.iter()
+        .map(|w| {
+            w.parse::<u32>().map_err(|_| {
+                anyhow::anyhow!(
+                    "--workgroup {w}: a workgroup size is a power of two from 32 to the adapter's                      limit, or `all`"
+                )
+            })
+        })
+        .collect()
 }
 
 /// The arguments of `ciliasim run`.

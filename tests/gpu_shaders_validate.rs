@@ -41,14 +41,22 @@ fn every_generated_kernel_parses_and_validates_with_naga() {
         for op in [OperatorKind::TwoRate, OperatorKind::Ladd, OperatorKind::Mrt] {
             validate(
                 "stream_collide",
-                &codegen::stream_collide(&layout, op, false),
+                &codegen::stream_collide(&layout, op, false, 64),
             );
         }
         // The thermal variants (MRT has none).
         for op in [OperatorKind::TwoRate, OperatorKind::Ladd] {
             validate(
                 "stream_collide",
-                &codegen::stream_collide(&layout, op, true),
+                &codegen::stream_collide(&layout, op, true, 64),
+            );
+        }
+        // Every workgroup size a scene may ask for (the size enters the attribute and the
+        // thread index).
+        for size in [32, 128, 256, 1024] {
+            validate(
+                "stream_collide",
+                &codegen::stream_collide(&layout, OperatorKind::TwoRate, false, size),
             );
         }
         let links = codegen::bounce_back_links(&layout);
@@ -78,7 +86,7 @@ fn the_stream_collide_kernel_has_no_loops_over_directions() {
         (OperatorKind::Ladd, true),
     ];
     for (op, thermal) in variants {
-        let src = codegen::stream_collide(&layouts()[0], op, thermal);
+        let src = codegen::stream_collide(&layouts()[0], op, thermal, 64);
         assert!(
             !src.contains("for (") && !src.contains("loop {"),
             "{op:?} kernel contains a loop"

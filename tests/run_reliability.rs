@@ -387,6 +387,50 @@ fn bench_refuses_an_empty_or_a_huge_grid_before_allocating() {
     assert!(!o.status.success());
 }
 
+/// `bench --workgroup` takes powers of two for the GPU: a word, a workgroup for a CPU backend, a
+/// size no adapter runs, a list long enough to set the run's length, and a combination with
+/// `--scene` are refused with what is allowed, before anything is timed. (A size the adapter
+/// refuses is `tests/gpu_workgroup.rs`'s case.)
+#[test]
+fn bench_refuses_workgroups_it_cannot_run() {
+    let many = vec!["64"; 17].join(",");
+    for (args, want) in [
+        (
+            vec!["--backend", "cpu-f32", "--workgroup", "big"],
+            "power of two",
+        ),
+        (
+            vec!["--backend", "cpu-f32", "--workgroup=-64"],
+            "power of two",
+        ),
+        (
+            vec!["--backend", "cpu-f32", "--workgroup", "64"],
+            "GPU backends only",
+        ),
+        (
+            vec!["--backend", "cpu-f32", "--workgroup", many.as_str()],
+            "at most 16",
+        ),
+        (
+            vec!["--scene", "configs/default.toml", "--workgroup", "64"],
+            "cannot be combined with --scene",
+        ),
+    ] {
+        let o = Command::new(BIN)
+            .args(["bench", "--size", "8", "--seconds", "0.01"])
+            .args(&args)
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .output()
+            .expect("runs");
+        let err = stderr(&o);
+        assert!(!o.status.success(), "{args:?} was accepted");
+        assert!(
+            err.contains(want) && !err.contains("panicked"),
+            "{args:?}: {err}"
+        );
+    }
+}
+
 #[test]
 fn resuming_from_a_damaged_checkpoint_is_refused_before_hdf5_reads_it() {
     let _s = serial();

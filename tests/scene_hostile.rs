@@ -531,6 +531,37 @@ const CASES: &[(&str, &str, &str)] = &[
         "collision = \"ladd\"\nnoise_seed = 3",
         "`fluid.noise_seed`",
     ),
+    // The GPU's stream-collide workgroup: a power of two from 32 to 1024.
+    (
+        "collision = \"ladd\"",
+        "collision = \"ladd\"\nworkgroup = 0",
+        "`fluid.workgroup`",
+    ),
+    (
+        "collision = \"ladd\"",
+        "collision = \"ladd\"\nworkgroup = -64",
+        "`fluid.workgroup`",
+    ),
+    (
+        "collision = \"ladd\"",
+        "collision = \"ladd\"\nworkgroup = 96",
+        "`fluid.workgroup`",
+    ),
+    (
+        "collision = \"ladd\"",
+        "collision = \"ladd\"\nworkgroup = 16",
+        "`fluid.workgroup`",
+    ),
+    (
+        "collision = \"ladd\"",
+        "collision = \"ladd\"\nworkgroup = 2048",
+        "`fluid.workgroup`",
+    ),
+    (
+        "collision = \"ladd\"",
+        "collision = \"ladd\"\nworkgroup = 4294967296",
+        "`fluid.workgroup`",
+    ),
     // Names and files.
     ("name = \"hostile\"", "name = \"../../x/y\"", "`name`"),
     ("file = \"hostile.h5\"", "file = \"\"", "`output.file`"),

@@ -75,6 +75,7 @@ pub(super) struct FluidPlan {
     pub body_force_omega: f64,
     pub initial_velocity: [f64; 3],
     pub fluctuations: Option<Fluctuations>,
+    pub workgroup: Option<u32>,
     pub warnings: Vec<String>,
 }
 
@@ -239,6 +240,25 @@ pub(super) fn plan_fluid(
          frequency of the time step",
     )?;
     let fluctuations = plan_fluctuations(check, f, collision, rho0, max_speed)?;
+    let workgroup = match f.workgroup {
+        None => None,
+        Some(w) => {
+            use crate::fluid::gpu::workgroup::{MAX, MIN};
+            let size = u32::try_from(w)
+                .ok()
+                .filter(|s| s.is_power_of_two() && (MIN..=MAX).contains(s));
+            Some(size.ok_or_else(|| {
+                check.invalid(
+                    "fluid.workgroup",
+                    w,
+                    format!(
+                        "a power of two from {MIN} to {MAX} threads (the GPU adapter's own limit \
+                         is checked when the run opens it)"
+                    ),
+                )
+            })?)
+        }
+    };
     Ok(FluidPlan {
         collision,
         precision,
@@ -247,6 +267,7 @@ pub(super) fn plan_fluid(
         body_force_omega,
         initial_velocity: f.initial_velocity,
         fluctuations,
+        workgroup,
         warnings,
     })
 }

@@ -182,6 +182,11 @@ pub struct FluidConfig {
     /// Seed of the thermal draws, 0 to 2^32 - 1 (default 1; needs `kt`).
     #[serde(default)]
     pub noise_seed: Option<i64>,
+    /// Threads per workgroup of the GPU's stream-collide kernel, a power of two from 32 to the
+    /// adapter's limit; absent: the adapter's default (`fluid::gpu::workgroup`). No result
+    /// depends on it.
+    #[serde(default)]
+    pub workgroup: Option<i64>,
 }
 
 impl Default for FluidConfig {

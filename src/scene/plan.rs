@@ -78,6 +78,8 @@ pub struct Plan {
     pub body_force: [f64; 3],
     pub body_force_omega: f64,
     pub initial_velocity: [f64; 3],
+    /// Threads per workgroup of the GPU's stream-collide kernel; `None`: the adapter's default.
+    pub workgroup: Option<u32>,
     /// Thermal fluctuations of the fluid, when the scene asks for them (`fluid.kt`).
     pub fluctuations: Option<crate::fluid::fluctuations::Fluctuations>,
     pub steps: u64,
@@ -498,6 +500,7 @@ impl Plan {
             body_force_omega: f.body_force_omega,
             initial_velocity: f.initial_velocity,
             fluctuations: f.fluctuations,
+            workgroup: f.workgroup,
             steps,
             backend,
             max_speed,

@@ -220,8 +220,18 @@ pub fn open_backend(
         } else {
             Storage::F32
         };
-        Box::new(GpuFluid::with_storage(GpuDevice::open()?, setup, storage)?)
+        let mut gpu = GpuFluid::with_storage(GpuDevice::open()?, setup, storage)?;
+        if let Some(size) = plan.workgroup {
+            gpu.set_stream_workgroup(size)?;
+        }
+        Box::new(gpu)
     } else {
+        if plan.workgroup.is_some() {
+            log::warn!(
+                "fluid.workgroup sets the GPU's stream-collide kernel; this run is on the CPU \
+                 backend, which has no workgroups"
+            );
+        }
         match plan.precision.unwrap_or(Precision::F64) {
             Precision::F64 => Box::new(CpuFluid::<f64>::new(setup)?),
             Precision::F32 => Box::new(CpuFluid::<f32>::new(setup)?),

@@ -14,7 +14,8 @@ use crate::fluid::{NO_UPSTREAM, fluctuations};
 use crate::lattice::{C, MOMENTS, MRT_BASIS, MRT_NORMS, MRT_ODD, OPPOSITE, Q, W};
 use std::fmt::Write;
 
-/// Threads per workgroup of every kernel.
+/// Threads per workgroup of every kernel but stream-collide, whose size is chosen per adapter
+/// (`workgroup.rs`).
 pub const WORKGROUP_SIZE: u32 = 64;
 
 const COMMON: &str = include_str!("../../../shaders/common.wgsl");
@@ -37,7 +38,12 @@ pub enum OperatorKind {
 /// The WGSL source of `stream_collide` for a population layout and an operator, with thermal
 /// noise added after the collision when `thermal` (twin of `fluctuations::add_noise`; the
 /// uniform's `noise_kt` and `noise_key` set it).
-pub fn stream_collide(layout: &PopulationLayout, op: OperatorKind, thermal: bool) -> String {
+pub fn stream_collide(
+    layout: &PopulationLayout,
+    op: OperatorKind,
+    thermal: bool,
+    workgroup: u32,
+) -> String {
     let s = layout.buffers as u32;
     let mut pull = String::new();
     for (i, c) in C.iter().enumerate() {
@@ -83,14 +89,14 @@ pub fn stream_collide(layout: &PopulationLayout, op: OperatorKind, thermal: bool
         fill(
             STREAM_COLLIDE,
             &[
-                ("COMMON", common()),
+                ("COMMON", common(workgroup)),
                 ("SRC_BINDINGS", bindings(layout, "src", 2, "read")),
                 ("DST_BINDINGS", bindings(layout, "dst", 2 + s, "read_write")),
                 ("NOISE_FUNCTIONS", noise_functions),
                 ("PULL", pull),
                 ("COLLIDE", collide),
                 ("STORE", store),
-                ("WORKGROUP_SIZE", WORKGROUP_SIZE.to_string()),
+                ("WORKGROUP_SIZE", workgroup.to_string()),
             ],
         ),
     )
@@ -155,7 +161,7 @@ pub fn bounce_back_links(layout: &PopulationLayout) -> String {
         fill(
             BOUNCE_BACK_LINKS,
             &[
-                ("COMMON", common()),
+                ("COMMON", common(WORKGROUP_SIZE)),
                 (
                     "LATTICE_BINDINGS",
                     bindings(layout, "lattice", binding::LINK_LATTICE, "read_write"),
@@ -203,7 +209,7 @@ pub fn update_moving_nodes(layout: &PopulationLayout) -> String {
         fill(
             UPDATE_MOVING_NODES,
             &[
-                ("COMMON", common()),
+                ("COMMON", common(WORKGROUP_SIZE)),
                 (
                     "LATTICE_BINDINGS",
                     bindings(layout, "lattice", binding::NODES_LATTICE, "read_write"),
@@ -230,7 +236,7 @@ pub fn update_fields(layout: &PopulationLayout) -> String {
         fill(
             UPDATE_FIELDS,
             &[
-                ("COMMON", common()),
+                ("COMMON", common(WORKGROUP_SIZE)),
                 ("LATTICE_BINDINGS", bindings(layout, "lattice", 1, "read")),
                 ("FIELD_BINDING", first_field.to_string()),
                 ("FIELD_BINDING_1", (first_field + 1).to_string()),
@@ -266,13 +272,14 @@ pub mod binding {
     pub const FIELDS_LATTICE: u32 = 1;
 }
 
-fn common() -> String {
+/// The declarations every kernel shares, for a kernel of `workgroup` threads per workgroup.
+fn common(workgroup: u32) -> String {
     fill(
         COMMON,
         &[
             ("NO_UPSTREAM", NO_UPSTREAM.to_string()),
             ("COVERED", crate::fluid::COVERED.to_string()),
-            ("WORKGROUP_SIZE", WORKGROUP_SIZE.to_string()),
+            ("WORKGROUP_SIZE", workgroup.to_string()),
             ("LATTICE_FUNCTIONS", lattice_functions()),
         ],
     )

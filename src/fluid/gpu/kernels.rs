@@ -8,6 +8,8 @@ use crate::fluid::{Grid, Relaxation};
 
 pub struct Kernels {
     pub stream_collide: wgpu::ComputePipeline,
+    /// Threads per workgroup of `stream_collide` (every other kernel has [`WORKGROUP_SIZE`]).
+    pub stream_workgroup: u32,
     pub bounce_back_links: wgpu::ComputePipeline,
     pub reflect_moving_links: wgpu::ComputePipeline,
     pub scatter_moving_links: wgpu::ComputePipeline,
@@ -64,6 +66,7 @@ impl Kernels {
         grid: &Grid,
         layout: &PopulationLayout,
         relaxation: &Relaxation,
+        stream_workgroup: u32,
     ) -> Self {
         let links = module(
             device,
@@ -77,7 +80,15 @@ impl Kernels {
         );
         let fields = module(device, "update_fields", codegen::update_fields(layout));
         Self {
-            stream_collide: Self::stream_collide(device, grid, layout, relaxation, false),
+            stream_collide: Self::stream_collide(
+                device,
+                grid,
+                layout,
+                relaxation,
+                false,
+                stream_workgroup,
+            ),
+            stream_workgroup,
             bounce_back_links: pipeline(device, &links, "bounce_back_links", grid),
             reflect_moving_links: pipeline(device, &links, "reflect_moving_links", grid),
             scatter_moving_links: pipeline(device, &links, "scatter_moving_links", grid),
@@ -89,18 +100,20 @@ impl Kernels {
 }
 
 impl Kernels {
-    /// The stream-collide pipeline of an operator, with thermal noise when `thermal`.
+    /// The stream-collide pipeline of an operator, with thermal noise when `thermal`, in
+    /// workgroups of `workgroup` threads.
     pub fn stream_collide(
         device: &wgpu::Device,
         grid: &Grid,
         layout: &PopulationLayout,
         relaxation: &Relaxation,
         thermal: bool,
+        workgroup: u32,
     ) -> wgpu::ComputePipeline {
         let stream = module(
             device,
             "stream_collide",
-            codegen::stream_collide(layout, operator_kind(relaxation), thermal),
+            codegen::stream_collide(layout, operator_kind(relaxation), thermal, workgroup),
         );
         pipeline(device, &stream, "stream_collide", grid)
     }
@@ -109,7 +122,12 @@ impl Kernels {
 /// Workgroup counts (x, y) covering `threads`; y is used only past the per-dimension limit, and the
 /// kernels recover the linear index with `thread_index`.
 pub fn dispatch_size(threads: u32, max_per_dimension: u32) -> (u32, u32) {
-    let groups = threads.div_ceil(WORKGROUP_SIZE).max(1);
+    dispatch_size_of(threads, max_per_dimension, WORKGROUP_SIZE)
+}
+
+/// [`dispatch_size`] for a kernel of `workgroup` threads per workgroup.
+pub fn dispatch_size_of(threads: u32, max_per_dimension: u32, workgroup: u32) -> (u32, u32) {
+    let groups = threads.div_ceil(workgroup).max(1);
     let x = groups.min(max_per_dimension);
     (x, groups.div_ceil(x))
 }

@@ -16,6 +16,7 @@ pub mod exchange;
 pub mod guard;
 pub mod kernels;
 pub mod params;
+pub mod workgroup;
 
 pub use adapter::{AdapterSummary, GpuDevice, hardware_gpu_present, list_adapters};
 pub use buffers::{MemoryLimits, PopulationLayout};
@@ -29,7 +30,7 @@ use crate::lattice::Q;
 pub use buffers::{HALF_SCALE, Storage};
 use codegen::binding;
 use exchange::{Download, LinkExchange, MovingExchange};
-use kernels::{Kernels, bind, bind_in_order, dispatch_size};
+use kernels::{Kernels, bind, bind_in_order, dispatch_size, dispatch_size_of};
 use params::FluidParams;
 
 /// One kernel of the step, for running (and testing) the kernels one by one.
@@ -217,7 +218,13 @@ impl GpuFluid {
         });
         gpu.queue
             .write_buffer(&solid_buffer, 0, bytemuck::cast_slice(&flags));
-        let kernels = Kernels::new(device, &grid, &layout, &setup.relaxation);
+        let kernels = Kernels::new(
+            device,
+            &grid,
+            &layout,
+            &setup.relaxation,
+            workgroup::default_for(&gpu.adapter),
+        );
         let stream_groups = stream_groups(
             device,
             &kernels.stream_collide,
@@ -484,6 +491,44 @@ impl GpuFluid {
         &self.solid
     }
 
+    /// Threads per workgroup of the stream-collide kernel.
+    pub fn stream_workgroup(&self) -> u32 {
+        self.kernels.stream_workgroup
+    }
+
+    /// Runs the stream-collide kernel in workgroups of `size` threads from now on, a size checked
+    /// against the device's limits (`workgroup::check`). The results are those of any other size.
+    pub fn set_stream_workgroup(&mut self, size: u32) -> Result<(), FluidError> {
+        workgroup::check(size, &self.gpu.limits)
+            .map_err(|e| FluidError::Gpu(format!("{e} on {}", self.gpu.adapter.name)))?;
+        if size != self.kernels.stream_workgroup {
+            self.rebuild_stream_collide(self.fluctuations.is_some(), size);
+        }
+        self.gpu.check()
+    }
+
+    /// Compiles the stream-collide pipeline again (with noise when `thermal`, in workgroups of
+    /// `size`) and binds it to the lattices.
+    fn rebuild_stream_collide(&mut self, thermal: bool, size: u32) {
+        let device = &self.gpu.device;
+        self.kernels.stream_collide = Kernels::stream_collide(
+            device,
+            &self.grid,
+            &self.layout,
+            &self.relaxation,
+            thermal,
+            size,
+        );
+        self.kernels.stream_workgroup = size;
+        self.stream_groups = stream_groups(
+            device,
+            &self.kernels.stream_collide,
+            &self.params_buffer,
+            &self.solid_buffer,
+            &self.lattices,
+        );
+    }
+
     pub fn relaxation(&self) -> Relaxation {
         self.relaxation
     }
@@ -507,7 +552,8 @@ impl GpuFluid {
                 pass.dispatch_workgroups(x, y, 1);
             }
             Kernel::StreamCollide => {
-                let (x, y) = dispatch_size(self.layout.cells, max);
+                let (x, y) =
+                    dispatch_size_of(self.layout.cells, max, self.kernels.stream_workgroup);
                 pass.set_pipeline(&self.kernels.stream_collide);
                 pass.set_bind_group(0, &self.stream_groups[current], &[]);
                 pass.dispatch_workgroups(x, y, 1);
@@ -776,21 +822,7 @@ impl FluidSolver for GpuFluid {
                 .map_err(FluidError::Fluctuations)?;
         }
         if fluctuations.is_some() != self.fluctuations.is_some() {
-            let device = &self.gpu.device;
-            self.kernels.stream_collide = Kernels::stream_collide(
-                device,
-                &self.grid,
-                &self.layout,
-                &self.relaxation,
-                fluctuations.is_some(),
-            );
-            self.stream_groups = stream_groups(
-                device,
-                &self.kernels.stream_collide,
-                &self.params_buffer,
-                &self.solid_buffer,
-                &self.lattices,
-            );
+            self.rebuild_stream_collide(fluctuations.is_some(), self.kernels.stream_workgroup);
         }
         self.fluctuations = fluctuations;
         self.params.noise_kt = fluctuations.map_or(0.0, |f| f.kt as f32);
