@@ -276,3 +276,61 @@ fn bad_particle_motions_are_refused_with_the_key() {
         );
     }
 }
+
+/// The solid stage advances its bodies in parallel on large scenes (tens of thousands of nodes)
+/// and one after the other on small ones; each body's substeps are its own, so both give the
+/// same node positions, velocities and actuation work to the bit. The deposition cell's four
+/// cilia and particle, driven and pushed by a fixed fluid force, over 40 steps of 3 substeps.
+#[test]
+fn bodies_advanced_in_parallel_match_one_after_the_other_bit_for_bit() {
+    let p = plan(DEPOSITION).expect("the deposition scene is valid");
+    let run = |parallel: bool| {
+        let fluid = open_backend(&p, BackendChoice::Cpu).expect("CPU backend");
+        let mut sim = Simulation::new(p.clone(), fluid).expect("the bodies build");
+        let solids = sim.solids_mut().expect("the scene has bodies");
+        assert!(
+            !solids.parallel(),
+            "3268 nodes are below the parallel threshold"
+        );
+        solids.set_parallel(parallel);
+        for (b, f) in solids.fluid_forces_mut().iter_mut().enumerate() {
+            for (i, v) in f.iter_mut().enumerate() {
+                *v = glam::DVec3::new(1e-4, -2e-5 * b as f64, 3e-6 * (i % 7) as f64);
+            }
+        }
+        for step in 0..40 {
+            solids
+                .advance(step as f64 * 400.0)
+                .expect("the bodies advance");
+        }
+        let mut state: Vec<f64> = Vec::new();
+        let networks = solids
+            .cilia()
+            .iter()
+            .map(|c| &c.network)
+            .chain(solids.particles().iter().map(|p| &p.network));
+        for n in networks {
+            state.extend(n.positions().iter().flat_map(|x| x.to_array()));
+            state.extend(n.velocities().iter().flat_map(|v| v.to_array()));
+        }
+        state.extend_from_slice(solids.actuation_work());
+        state
+    };
+    let (serial, parallel) = (run(false), run(true));
+    assert_eq!(serial.len(), parallel.len());
+    let differing = serial
+        .iter()
+        .zip(&parallel)
+        .filter(|(a, b)| a.to_bits() != b.to_bits())
+        .count();
+    assert_eq!(
+        differing,
+        0,
+        "{differing} of {} values differ",
+        serial.len()
+    );
+    assert!(
+        serial.iter().any(|v| *v != 0.0) && serial.last() != Some(&0.0),
+        "the bodies should have moved and been worked on"
+    );
+}

@@ -18,6 +18,13 @@ use crate::solid::{
     VERLET_SAFETY, build_cilia_array, build_shell, substeps_for_stability,
 };
 use glam::{DMat3, DVec3};
+use rayon::prelude::*;
+
+/// A stage of at least this many nodes advances its bodies in parallel (each body's substep is
+/// its own, so the order changes no value). Below it the bodies run one after the other: each
+/// parallel loop costs some tens of microseconds to hand out, more than a few small bodies take
+/// (the deposition cell's 3268 nodes take about 0.3 ms a step in all).
+pub const PARALLEL_MIN_NODES: usize = 20_000;
 
 /// What one particle looks like at a record.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -61,6 +68,8 @@ pub struct SolidStage {
     node_stride: usize,
     /// The work the actuation has done on each cilium since the stage was built (or restored).
     actuation_work: Vec<f64>,
+    /// Whether the bodies advance in parallel: from [`PARALLEL_MIN_NODES`], or as set.
+    parallel: bool,
 }
 
 impl SolidStage {
@@ -139,8 +148,11 @@ impl SolidStage {
             fluid_forces,
             node_stride: plan.node_stride,
             actuation_work: Vec::new(),
+            parallel: false,
         };
         stage.actuation_work = vec![0.0; stage.cilia.len()];
+        stage.parallel =
+            stage.networks().map(|n| n.node_count()).sum::<usize>() >= PARALLEL_MIN_NODES;
         stage.external_forces(0.0)?;
         for (c, f) in stage.cilia.iter_mut().zip(&stage.cilium_forces) {
             c.network.refresh_forces(Some(f))?;
@@ -149,6 +161,17 @@ impl SolidStage {
             p.network.refresh_forces(Some(f))?;
         }
         Ok(stage)
+    }
+
+    /// Whether the bodies advance in parallel (see [`PARALLEL_MIN_NODES`]).
+    pub fn parallel(&self) -> bool {
+        self.parallel
+    }
+
+    /// Advances the bodies in parallel or one after the other from now on, whatever their size
+    /// (for tests and benchmarks: the values are the same either way).
+    pub fn set_parallel(&mut self, parallel: bool) {
+        self.parallel = parallel;
     }
 
     pub fn substeps(&self) -> SubstepPlan {
@@ -281,31 +304,78 @@ impl SolidStage {
             net.set_held_forces(f)?;
         }
         let dt = self.substeps.dt;
+        let parallel = self.parallel;
         for s in 0..self.substeps.substeps {
-            for (c, w) in self.cilia.iter_mut().zip(&mut self.actuation_work) {
+            let actuation = &self.actuation;
+            let drift_cilium = |(c, w): (&mut Cilium, &mut f64)| {
                 let before = c.tip_position();
                 c.network.kick_drift(dt);
                 // The tip force is shared equally by the tip nodes, so its work is the total
                 // force on the mean tip displacement; the force changes over the drift, whose
                 // ends it was evaluated at (trapezoidal rule, second order like the integrator).
-                if let Some(a) = &self.actuation {
+                if let Some(a) = actuation {
                     let t0 = t + s as f64 * dt;
                     let force = (a.force_at(t0) + a.force_at(t0 + dt)) * 0.5;
                     *w += force.dot(c.tip_position() - before);
                 }
-            }
-            for (p, v) in self.particles.iter_mut().zip(&self.prescribed) {
+            };
+            let drift_particle = |(p, v): (&mut ShellParticle, &Option<DVec3>)| {
                 p.network.kick_drift(dt);
                 if let Some(v) = v {
                     p.network.translate_rigidly(*v, dt);
                 }
+            };
+            if parallel {
+                self.cilia
+                    .par_iter_mut()
+                    .zip(self.actuation_work.par_iter_mut())
+                    .for_each(drift_cilium);
+                self.particles
+                    .par_iter_mut()
+                    .zip(self.prescribed.par_iter())
+                    .for_each(drift_particle);
+            } else {
+                self.cilia
+                    .iter_mut()
+                    .zip(self.actuation_work.iter_mut())
+                    .for_each(drift_cilium);
+                self.particles
+                    .iter_mut()
+                    .zip(self.prescribed.iter())
+                    .for_each(drift_particle);
             }
             self.external_forces(t + (s + 1) as f64 * dt)?;
-            for (c, f) in self.cilia.iter_mut().zip(&self.cilium_forces) {
-                c.network.force_kick(dt, f)?;
-            }
-            for (p, f) in self.particles.iter_mut().zip(&self.particle_forces) {
-                p.network.force_kick(dt, f)?;
+            // The first body (cilia first) whose kick fails is the one reported, either way.
+            let kick = |(n, f): (&mut SpringNetwork, &Vec<DVec3>)| n.force_kick(dt, f).err();
+            let failed = if parallel {
+                self.cilia
+                    .par_iter_mut()
+                    .map(|c| &mut c.network)
+                    .zip(self.cilium_forces.par_iter())
+                    .find_map_first(kick)
+                    .or_else(|| {
+                        self.particles
+                            .par_iter_mut()
+                            .map(|p| &mut p.network)
+                            .zip(self.particle_forces.par_iter())
+                            .find_map_first(kick)
+                    })
+            } else {
+                self.cilia
+                    .iter_mut()
+                    .map(|c| &mut c.network)
+                    .zip(self.cilium_forces.iter())
+                    .find_map(kick)
+                    .or_else(|| {
+                        self.particles
+                            .iter_mut()
+                            .map(|p| &mut p.network)
+                            .zip(self.particle_forces.iter())
+                            .find_map(kick)
+                    })
+            };
+            if let Some(e) = failed {
+                return Err(e);
             }
         }
         Ok(())
