@@ -523,9 +523,7 @@ impl Coupling {
         let expected: usize = self.chunks[..parts].iter().map(|c| c.out.len()).sum();
         self.table.reset(expected);
         for scratch in &self.chunks[..parts] {
-            for c in &scratch.out {
-                self.table.insert(*c);
-            }
+            self.table.insert_all(&scratch.out);
         }
         self.assemble_links(bodies);
     }

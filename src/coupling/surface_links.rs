@@ -255,14 +255,31 @@ pub fn candidate_crossings(
 }
 
 /// The nearest crossing per (cell, direction), in first-seen order, with a hash index.
+///
+/// The index is an open-addressing table whose slot holds the key beside the position of its
+/// crossing, so that a probe touches one cache line; on the 16 x 16 array (2 million crossings a
+/// step, a 64 MiB index) the inserts were the costliest serial part of the coupling, each a cache
+/// miss, and [`CrossingTable::insert_all`] asks for the home slot of the crossing a few ahead so
+/// that those misses overlap.
 #[derive(Debug, Default)]
 pub struct CrossingTable {
-    slots: Vec<u64>,
-    index: Vec<u32>,
+    slots: Vec<Slot>,
     unique: Vec<Crossing>,
 }
 
-const EMPTY: u64 = u64::MAX;
+#[derive(Clone, Copy, Debug)]
+struct Slot {
+    key: u64,
+    index: u32,
+}
+
+const EMPTY: Slot = Slot {
+    key: u64::MAX,
+    index: 0,
+};
+
+/// How many crossings ahead [`CrossingTable::insert_all`] prefetches the home slot.
+const PREFETCH_AHEAD: usize = 16;
 
 impl CrossingTable {
     /// Empties the table for `expected` crossings, keeping its storage when it is large enough.
@@ -271,19 +288,24 @@ impl CrossingTable {
         let want = (2 * expected.max(16)).next_power_of_two();
         if self.slots.len() < want {
             self.slots = vec![EMPTY; want];
-            self.index = vec![0; want];
         } else {
             self.slots.fill(EMPTY);
         }
     }
 
+    /// The first slot probed for `key`.
+    #[inline]
+    fn home(&self, key: u64) -> usize {
+        // Fibonacci hashing of the packed (cell, direction).
+        (key.wrapping_mul(0x9E37_79B9_7F4A_7C15) >> 20) as usize & (self.slots.len() - 1)
+    }
+
     fn slot_of(&self, key: u64) -> (usize, bool) {
         let mask = self.slots.len() - 1;
-        // Fibonacci hashing of the packed (cell, direction).
-        let mut s = (key.wrapping_mul(0x9E37_79B9_7F4A_7C15) >> 20) as usize & mask;
+        let mut s = self.home(key);
         loop {
-            match self.slots[s] {
-                EMPTY => return (s, false),
+            match self.slots[s].key {
+                k if k == EMPTY.key => return (s, false),
                 k if k == key => return (s, true),
                 _ => s = (s + 1) & mask,
             }
@@ -297,25 +319,41 @@ impl CrossingTable {
         }
         let (s, found) = self.slot_of(c.key);
         if found {
-            let kept = &mut self.unique[self.index[s] as usize];
+            let kept = &mut self.unique[self.slots[s].index as usize];
             if c.q < kept.q {
                 *kept = c;
             }
         } else {
-            self.slots[s] = c.key;
-            self.index[s] = self.unique.len() as u32;
+            self.slots[s] = Slot {
+                key: c.key,
+                index: self.unique.len() as u32,
+            };
             self.unique.push(c);
+        }
+    }
+
+    /// [`CrossingTable::insert`] of each of `crossings` in order, with the home slot of the
+    /// crossing [`PREFETCH_AHEAD`] on asked for meanwhile (the result is that of the inserts).
+    pub fn insert_all(&mut self, crossings: &[Crossing]) {
+        for (i, c) in crossings.iter().enumerate() {
+            if let Some(ahead) = crossings.get(i + PREFETCH_AHEAD)
+                && !self.slots.is_empty()
+            {
+                prefetch(&self.slots[self.home(ahead.key)]);
+            }
+            self.insert(*c);
         }
     }
 
     fn grow(&mut self) {
         let want = (self.slots.len() * 2).max(32);
         self.slots = vec![EMPTY; want];
-        self.index = vec![0; want];
         for (i, c) in self.unique.iter().enumerate() {
             let (s, _) = self.slot_of(c.key);
-            self.slots[s] = c.key;
-            self.index[s] = i as u32;
+            self.slots[s] = Slot {
+                key: c.key,
+                index: i as u32,
+            };
         }
     }
 
@@ -328,6 +366,20 @@ impl CrossingTable {
     pub fn crossings(&self) -> &[Crossing] {
         &self.unique
     }
+}
+
+/// Asks for the cache line of `slot` ahead of its use; a hint with no effect on any value.
+#[inline(always)]
+fn prefetch(slot: &Slot) {
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: a prefetch reads nothing into the program and never faults.
+    unsafe {
+        std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(
+            slot as *const Slot as *const i8,
+        );
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = slot;
 }
 
 #[cfg(test)]
@@ -346,6 +398,50 @@ mod tests {
         }
         fn unit(&mut self) -> DVec3 {
             DVec3::new(self.next(), self.next(), self.next()) * 2.0 - DVec3::ONE
+        }
+    }
+
+    /// The table keeps, per key, the nearest crossing (the first of equally near ones), lists the
+    /// keys in the order they were first seen, and answers `contains` for exactly those keys:
+    /// against a plain scan of 20,000 random crossings over 3,000 keys, inserted through
+    /// `insert_all` into a table reset too small, so that it grows on the way.
+    #[test]
+    fn the_table_keeps_the_nearest_crossing_per_link_in_first_seen_order() {
+        let mut rng = Mix(11);
+        let owner = Owner {
+            body: 0,
+            nodes: [0, 1, 2],
+            weights: [0.2, 0.3, 0.5],
+        };
+        let all: Vec<Crossing> = (0..20_000)
+            .map(|_| Crossing {
+                key: key(
+                    (rng.next() * 1500.0) as usize,
+                    1 + (rng.next() * 2.0) as usize,
+                ),
+                // Few distinct q, so that ties occur.
+                q: ((rng.next() * 8.0).floor() as f32 + 1.0) / 9.0,
+                entering: rng.next() < 0.5,
+                owner,
+            })
+            .collect();
+        let mut want: Vec<Crossing> = Vec::new();
+        for c in &all {
+            match want.iter_mut().find(|w| w.key == c.key) {
+                Some(w) if c.q < w.q => *w = *c,
+                Some(_) => {}
+                None => want.push(*c),
+            }
+        }
+        let mut table = CrossingTable::default();
+        table.reset(10);
+        table.insert_all(&all);
+        assert_eq!(table.crossings(), &want[..]);
+        for cell in 0..1600 {
+            for dir in 0..4 {
+                let k = key(cell, dir);
+                assert_eq!(table.contains(k), want.iter().any(|w| w.key == k), "{k}");
+            }
         }
     }
 
