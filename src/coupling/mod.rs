@@ -137,6 +137,11 @@ struct ChunkScratch {
     starts: Vec<Option<(u32, u32)>>,
 }
 
+/// Bodies of at least this many triangles in all are covered in parallel. Below it one body after
+/// the other: a parallel loop costs some tens of microseconds to hand out inside the thread pool
+/// and 100-200 us from outside it (library callers, tests), more than small bodies take.
+const PARALLEL_MIN_TRIANGLES: usize = 20_000;
+
 /// The links (with their owners) made from one run of kept crossings, and the crossings of that
 /// run that a fixed wall nearer along the link shadows.
 #[derive(Debug, Default)]
@@ -370,17 +375,23 @@ impl Coupling {
     }
 
     fn update_cover(&mut self, bodies: &[BodySurface]) {
-        // The bodies are covered in parallel, each into its own scratch, and joined in body
-        // order: the list a single pass over the bodies would make.
+        // The bodies are covered in parallel on large scenes, each into its own scratch, and
+        // joined in body order: the list a single pass over the bodies would make.
         if self.body_cover.len() < self.triangles.len() {
             self.body_cover
                 .resize_with(self.triangles.len(), Default::default);
         }
+        let triangles: usize = self.triangles.iter().map(Vec::len).sum();
         let (layout, fixed_solid) = (&self.layout, &self.fixed_solid);
         self.body_cover
             .par_iter_mut()
             .zip(self.triangles.par_iter())
             .enumerate()
+            .with_min_len(if triangles >= PARALLEL_MIN_TRIANGLES {
+                1
+            } else {
+                usize::MAX
+            })
             .for_each(|(b, ((hits, covered), tris))| {
                 covered.clear();
                 cover_body(layout, fixed_solid, b as u32, tris, hits, covered);
@@ -545,6 +556,7 @@ impl Coupling {
         self.assembly[..parts]
             .par_iter_mut()
             .zip(crossings.par_chunks(RUN))
+            .with_min_len(2)
             .for_each(|(run, crossings)| {
                 run.links.clear();
                 run.owners.clear();

@@ -127,11 +127,12 @@ impl MovingLinkChecker {
         links: &[Link],
         out: &mut CheckedLinks,
     ) -> Result<(), FluidError> {
-        // The checks of each link alone run in parallel; the first link that fails is the one
-        // reported, as a single pass would.
+        // The checks of each link alone run in parallel (from 4096 links on; fewer are not worth
+        // handing out); the first link that fails is the one reported, as a single pass would.
         if let Some(e) = links
             .par_iter()
             .enumerate()
+            .with_min_len(4096)
             .find_map_first(|(index, l)| check_link(grid, solid, index, l).err())
         {
             return Err(e);

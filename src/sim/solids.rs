@@ -304,76 +304,56 @@ impl SolidStage {
             net.set_held_forces(f)?;
         }
         let dt = self.substeps.dt;
-        let parallel = self.parallel;
+        // One body per task when parallel; otherwise no task is split off, and the loops run in
+        // order on this thread without touching the thread pool.
+        let min_len = if self.parallel { 1 } else { usize::MAX };
         for s in 0..self.substeps.substeps {
             let actuation = &self.actuation;
-            let drift_cilium = |(c, w): (&mut Cilium, &mut f64)| {
-                let before = c.tip_position();
-                c.network.kick_drift(dt);
-                // The tip force is shared equally by the tip nodes, so its work is the total
-                // force on the mean tip displacement; the force changes over the drift, whose
-                // ends it was evaluated at (trapezoidal rule, second order like the integrator).
-                if let Some(a) = actuation {
-                    let t0 = t + s as f64 * dt;
-                    let force = (a.force_at(t0) + a.force_at(t0 + dt)) * 0.5;
-                    *w += force.dot(c.tip_position() - before);
-                }
-            };
-            let drift_particle = |(p, v): (&mut ShellParticle, &Option<DVec3>)| {
-                p.network.kick_drift(dt);
-                if let Some(v) = v {
-                    p.network.translate_rigidly(*v, dt);
-                }
-            };
-            if parallel {
-                self.cilia
-                    .par_iter_mut()
-                    .zip(self.actuation_work.par_iter_mut())
-                    .for_each(drift_cilium);
-                self.particles
-                    .par_iter_mut()
-                    .zip(self.prescribed.par_iter())
-                    .for_each(drift_particle);
-            } else {
-                self.cilia
-                    .iter_mut()
-                    .zip(self.actuation_work.iter_mut())
-                    .for_each(drift_cilium);
-                self.particles
-                    .iter_mut()
-                    .zip(self.prescribed.iter())
-                    .for_each(drift_particle);
-            }
+            self.cilia
+                .par_iter_mut()
+                .zip(self.actuation_work.par_iter_mut())
+                .with_min_len(min_len)
+                .for_each(|(c, w)| {
+                    let before = c.tip_position();
+                    c.network.kick_drift(dt);
+                    // The tip force is shared equally by the tip nodes, so its work is the total
+                    // force on the mean tip displacement; the force changes over the drift, whose
+                    // ends it was evaluated at (trapezoidal rule, second order like the
+                    // integrator).
+                    if let Some(a) = actuation {
+                        let t0 = t + s as f64 * dt;
+                        let force = (a.force_at(t0) + a.force_at(t0 + dt)) * 0.5;
+                        *w += force.dot(c.tip_position() - before);
+                    }
+                });
+            self.particles
+                .par_iter_mut()
+                .zip(self.prescribed.par_iter())
+                .with_min_len(min_len)
+                .for_each(|(p, v)| {
+                    p.network.kick_drift(dt);
+                    if let Some(v) = v {
+                        p.network.translate_rigidly(*v, dt);
+                    }
+                });
             self.external_forces(t + (s + 1) as f64 * dt)?;
             // The first body (cilia first) whose kick fails is the one reported, either way.
             let kick = |(n, f): (&mut SpringNetwork, &Vec<DVec3>)| n.force_kick(dt, f).err();
-            let failed = if parallel {
-                self.cilia
-                    .par_iter_mut()
-                    .map(|c| &mut c.network)
-                    .zip(self.cilium_forces.par_iter())
-                    .find_map_first(kick)
-                    .or_else(|| {
-                        self.particles
-                            .par_iter_mut()
-                            .map(|p| &mut p.network)
-                            .zip(self.particle_forces.par_iter())
-                            .find_map_first(kick)
-                    })
-            } else {
-                self.cilia
-                    .iter_mut()
-                    .map(|c| &mut c.network)
-                    .zip(self.cilium_forces.iter())
-                    .find_map(kick)
-                    .or_else(|| {
-                        self.particles
-                            .iter_mut()
-                            .map(|p| &mut p.network)
-                            .zip(self.particle_forces.iter())
-                            .find_map(kick)
-                    })
-            };
+            let failed = self
+                .cilia
+                .par_iter_mut()
+                .map(|c| &mut c.network)
+                .zip(self.cilium_forces.par_iter())
+                .with_min_len(min_len)
+                .find_map_first(kick)
+                .or_else(|| {
+                    self.particles
+                        .par_iter_mut()
+                        .map(|p| &mut p.network)
+                        .zip(self.particle_forces.par_iter())
+                        .with_min_len(min_len)
+                        .find_map_first(kick)
+                });
             if let Some(e) = failed {
                 return Err(e);
             }

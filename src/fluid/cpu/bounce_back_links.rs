@@ -149,8 +149,21 @@ pub fn bounce_back_moving_links<T: Real>(
                 (*r, *f) = reflect(link, link.upstream != NO_UPSTREAM, read, rho0);
             });
     }
-    // Checked moving links have distinct (cell, direction) pairs, so distinct target slots.
-    for (link, r) in links.iter().zip(reflected.iter()) {
-        g[OPPOSITE[link.dir as usize] * n + link.target as usize] = *r;
-    }
+    // Stored in parallel as well (serially, the scattered stores of the 16 x 16 array's 848,000
+    // links took 12 ms a step).
+    let ptr = SharedMut::new(g.as_mut_ptr());
+    links
+        .par_iter()
+        .zip(reflected.par_iter())
+        .with_min_len(8192)
+        .for_each(|(link, r)| {
+            // SAFETY: checked moving links have distinct (cell, direction) pairs, so distinct
+            // target slots (target, opposite direction), each written by one link alone; every
+            // read of the lattice happened in the phase above; indices were range-checked with
+            // the links.
+            unsafe {
+                *ptr.get()
+                    .add(OPPOSITE[link.dir as usize] * n + link.target as usize) = *r
+            };
+        });
 }
