@@ -175,3 +175,50 @@ every = 0
         "particle centres differ by {worst_center:e}"
     );
 }
+
+/// The GPU overlaps the host's work on a step's forces (spreading, the solid substeps, the next
+/// links) with that step's stream-collide, by submitting the stream-collide apart from the links
+/// and their read-back. The device runs the same kernels in the same order either way, so the
+/// overlapped run and the one-submission run agree to the bit: fluid, tip and particle, over
+/// 300 steps of the cilium and particle scene (node changes included).
+#[test]
+fn the_overlapped_coupled_step_gives_the_one_submission_step_bit_for_bit() {
+    let test = "the_overlapped_coupled_step_gives_the_one_submission_step_bit_for_bit";
+    if gpu_support::gpu_or_skip(test).is_none() {
+        return;
+    }
+    let mut plan = Plan::from_scene(&SceneSource::parse(SCENE, "overlap.toml").expect("parses"))
+        .expect("valid");
+    plan.steps = 300;
+    let run = |overlap: bool| {
+        let fluid = open_backend(&plan, BackendChoice::Gpu).expect("backend opens");
+        let mut sim = Simulation::new(plan.clone(), fluid).expect("builds");
+        let gpu = sim.fluid_mut().gpu_mut().expect("the GPU backend");
+        assert!(gpu.overlap(), "coupled GPU steps overlap by default");
+        gpu.set_overlap(overlap);
+        let mut changes = 0;
+        for _ in 0..plan.steps {
+            sim.step().expect("stable");
+            let s = sim.coupling_stats().expect("coupled");
+            changes += s.covered_now + s.uncovered_now;
+        }
+        let solids = sim.solids().expect("bodies");
+        let mut state = solids.tip_positions();
+        state.extend(solids.particle_states()[0].center.to_array());
+        state.extend(sim.fields().expect("fields").velocity.iter().flatten());
+        (state, changes)
+    };
+    let ((overlapped, changes), (single, _)) = (run(true), run(false));
+    assert!(changes > 0, "the run should cover and uncover cells");
+    let differing = overlapped
+        .iter()
+        .zip(&single)
+        .filter(|(a, b)| a.to_bits() != b.to_bits())
+        .count();
+    assert_eq!(
+        differing,
+        0,
+        "{differing} of {} values differ",
+        single.len()
+    );
+}

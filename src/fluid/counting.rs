@@ -158,4 +158,7 @@ impl FluidSolver for CountingFluid {
     fn host_waits(&self) -> HostWaits {
         self.inner.host_waits()
     }
+    fn gpu_mut(&mut self) -> Option<&mut super::gpu::GpuFluid> {
+        self.inner.gpu_mut()
+    }
 }

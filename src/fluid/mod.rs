@@ -353,6 +353,11 @@ pub trait FluidSolver {
     /// flow of a scene), without the host holding all populations at once where the backend
     /// can avoid it.
     fn set_uniform_flow(&mut self, u: [f64; 3]) -> Result<(), FluidError>;
+    /// The GPU backend itself, for its own settings (`GpuFluid::set_overlap`, the workgroup
+    /// size); `None` for the others.
+    fn gpu_mut(&mut self) -> Option<&mut gpu::GpuFluid> {
+        None
+    }
     /// How often the host has waited for the device so far (zero for a backend on the host).
     fn host_waits(&self) -> HostWaits {
         HostWaits::default()

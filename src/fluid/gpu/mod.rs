@@ -87,6 +87,9 @@ pub struct GpuFluid {
     fluctuations: Option<Fluctuations>,
     /// The index of the next step in the run, which keys its thermal draws.
     noise_step: u64,
+    /// Whether a coupled step submits its stream-collide apart from the links and their
+    /// read-back, so that the host's work on the forces overlaps it (see `coupled_step`).
+    overlap: bool,
 }
 
 /// Deviations as the bytes a population buffer stores, padded to whole 4-byte words.
@@ -270,6 +273,7 @@ impl GpuFluid {
             scratch: Vec::new(),
             fluctuations: None,
             noise_step: 0,
+            overlap: true,
         })
     }
 
@@ -388,7 +392,9 @@ impl GpuFluid {
 
     /// Records the moving-boundary part of a step (node changes when `with_changes`, the fixed
     /// and moving links) and the stream-collide into one pass.
-    fn encode_coupled_step(&self, pass: &mut wgpu::ComputePass<'_>, with_changes: bool) {
+    /// The kernels of a coupled step before its stream-collide: the node changes, the fixed and
+    /// the moving links.
+    fn encode_coupled_links(&self, pass: &mut wgpu::ComputePass<'_>, with_changes: bool) {
         let max = self.gpu.limits.max_compute_workgroups_per_dimension;
         let m = self
             .moving
@@ -409,11 +415,28 @@ impl GpuFluid {
             pass.set_bind_group(0, &m.scatter[current], &[]);
             pass.dispatch_workgroups(x, y, 1);
         }
-        self.encode(pass, Kernel::StreamCollide, current);
     }
 
-    /// One coupled step in one submission: the staged boundary's copies, the node changes, the
-    /// fixed and moving links, the stream-collide and the read-back copy of the moving forces.
+    /// Whether coupled steps overlap the host's work on the forces with the stream-collide.
+    pub fn overlap(&self) -> bool {
+        self.overlap
+    }
+
+    /// Overlaps (the default) or not; the device runs the same kernels in the same order either
+    /// way, so the results are the same (`tests/gpu_coupled_parity.rs` holds them to the bit).
+    pub fn set_overlap(&mut self, overlap: bool) {
+        self.overlap = overlap;
+    }
+
+    /// One coupled step: the staged boundary's copies, the node changes, the fixed and moving
+    /// links and the read-back copy of their forces, then the stream-collide.
+    ///
+    /// The host needs only the forces, which the links compute before streaming. With `overlap`
+    /// the stream-collide is a submission of its own after the read-back's, so the read-back
+    /// maps as soon as the links are done and the host spreads the forces, advances the bodies
+    /// and finds the next links while the device streams; the next step's submission queues
+    /// behind it. Without it, one submission holds everything and the read-back waits for the
+    /// whole step.
     fn coupled_step(&mut self) -> Result<(), FluidError> {
         self.advance_noise();
         let mut enc = self.gpu.device.create_command_encoder(&Default::default());
@@ -433,10 +456,13 @@ impl GpuFluid {
         }
         {
             let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                label: Some("coupled lb"),
+                label: Some("coupled links"),
                 timestamp_writes: None,
             });
-            self.encode_coupled_step(&mut pass, slot.is_some());
+            self.encode_coupled_links(&mut pass, slot.is_some());
+            if !self.overlap {
+                self.encode(&mut pass, Kernel::StreamCollide, self.current);
+            }
         }
         let moving = self
             .moving
@@ -445,6 +471,17 @@ impl GpuFluid {
         moving.exchange.encode_readback(&mut enc);
         let index = self.gpu.queue.submit([enc.finish()]);
         moving.exchange.after_submit(slot, index);
+        if self.overlap {
+            let mut enc = self.gpu.device.create_command_encoder(&Default::default());
+            {
+                let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                    label: Some("coupled stream-collide"),
+                    timestamp_writes: None,
+                });
+                self.encode(&mut pass, Kernel::StreamCollide, self.current);
+            }
+            self.gpu.queue.submit([enc.finish()]);
+        }
         self.current = 1 - self.current;
         self.gpu.check()
     }
@@ -802,6 +839,10 @@ impl FluidSolver for GpuFluid {
         self.body_force = force;
         self.params.force = [force[0] as f32, force[1] as f32, force[2] as f32, 0.0];
         self.write_params();
+    }
+
+    fn gpu_mut(&mut self) -> Option<&mut GpuFluid> {
+        Some(self)
     }
 
     fn step(&mut self) -> Result<(), FluidError> {
