@@ -39,8 +39,18 @@ struct Outcome {
 }
 
 fn run(plan: &Plan, choice: BackendChoice) -> Outcome {
+    run_overlapped(plan, choice, None)
+}
+
+/// [`run`], with the GPU's overlap of the host's work and the stream-collide set when given.
+fn run_overlapped(plan: &Plan, choice: BackendChoice, overlap: Option<bool>) -> Outcome {
     let fluid = open_backend(plan, choice).expect("backend opens");
     let mut sim = Simulation::new(plan.clone(), fluid).expect("builds");
+    if let Some(overlap) = overlap {
+        let gpu = sim.fluid_mut().gpu_mut().expect("the GPU backend");
+        assert!(gpu.overlap(), "coupled GPU steps overlap by default");
+        gpu.set_overlap(overlap);
+    }
     let mut covered_changes = 0;
     for _ in 0..plan.steps {
         sim.step().expect("stable");
@@ -190,26 +200,19 @@ fn the_overlapped_coupled_step_gives_the_one_submission_step_bit_for_bit() {
     let mut plan = Plan::from_scene(&SceneSource::parse(SCENE, "overlap.toml").expect("parses"))
         .expect("valid");
     plan.steps = 300;
-    let run = |overlap: bool| {
-        let fluid = open_backend(&plan, BackendChoice::Gpu).expect("backend opens");
-        let mut sim = Simulation::new(plan.clone(), fluid).expect("builds");
-        let gpu = sim.fluid_mut().gpu_mut().expect("the GPU backend");
-        assert!(gpu.overlap(), "coupled GPU steps overlap by default");
-        gpu.set_overlap(overlap);
-        let mut changes = 0;
-        for _ in 0..plan.steps {
-            sim.step().expect("stable");
-            let s = sim.coupling_stats().expect("coupled");
-            changes += s.covered_now + s.uncovered_now;
-        }
-        let solids = sim.solids().expect("bodies");
-        let mut state = solids.tip_positions();
-        state.extend(solids.particle_states()[0].center.to_array());
-        state.extend(sim.fields().expect("fields").velocity.iter().flatten());
-        (state, changes)
+    let state = |o: Outcome| -> Vec<f64> {
+        let mut v = o.tip;
+        v.extend(o.center);
+        v.extend(o.velocity.iter().flatten());
+        v
     };
-    let ((overlapped, changes), (single, _)) = (run(true), run(false));
-    assert!(changes > 0, "the run should cover and uncover cells");
+    let overlapped = run_overlapped(&plan, BackendChoice::Gpu, Some(true));
+    assert!(
+        overlapped.covered_changes > 0,
+        "the run should cover and uncover cells"
+    );
+    let overlapped = state(overlapped);
+    let single = state(run_overlapped(&plan, BackendChoice::Gpu, Some(false)));
     let differing = overlapped
         .iter()
         .zip(&single)
