@@ -57,7 +57,7 @@ fn reflect(link: Link, upstream_fluid: bool) -> vec4<f32> {
     return vec4<f32>(r, m * ci.x, m * ci.y, m * ci.z);
 }
 
-@compute @workgroup_size({{WORKGROUP_SIZE}})
+@compute @workgroup_size(WORKGROUP_SIZE)
 fn bounce_back_links(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
     let index = thread_index(gid, groups);
     if index >= params.link_count {
@@ -74,7 +74,7 @@ fn bounce_back_links(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num
     forces[index] = LinkForce(r.y, r.z, r.w, 0.0);
 }
 
-@compute @workgroup_size({{WORKGROUP_SIZE}})
+@compute @workgroup_size(WORKGROUP_SIZE)
 fn reflect_moving_links(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
     let index = thread_index(gid, groups);
     if index >= moving.link_count {
@@ -86,7 +86,7 @@ fn reflect_moving_links(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(
     moving_forces[index] = LinkForce(r.y, r.z, r.w, 0.0);
 }
 
-@compute @workgroup_size({{WORKGROUP_SIZE}})
+@compute @workgroup_size(WORKGROUP_SIZE)
 fn scatter_moving_links(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
     let index = thread_index(gid, groups);
     if index >= moving.link_count {

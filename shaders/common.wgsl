@@ -73,7 +73,9 @@ alias LinkForce = vec4<f32>;
 // Marks a link without a fluid upstream cell; keep in sync with `NO_UPSTREAM` in src/fluid/mod.rs.
 const NO_UPSTREAM: u32 = {{NO_UPSTREAM}}u;
 
-// Threads per workgroup; dispatches are two-dimensional, see `thread_index`.
+// Threads per workgroup, the `@workgroup_size` of every entry point of the module (one value,
+// so the attribute and the thread index cannot disagree); dispatches are two-dimensional, see
+// `thread_index`.
 const WORKGROUP_SIZE: u32 = {{WORKGROUP_SIZE}}u;
 
 // A dispatch may exceed the per-dimension workgroup limit, so the host spreads it over (x, y).

@@ -12,7 +12,7 @@
 
 {{NOISE_FUNCTIONS}}
 
-@compute @workgroup_size({{WORKGROUP_SIZE}})
+@compute @workgroup_size(WORKGROUP_SIZE)
 fn stream_collide(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
     let nx = grid_nx;
     let ny = grid_ny;

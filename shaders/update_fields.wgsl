@@ -12,7 +12,7 @@
 @group(0) @binding({{FIELD_BINDING_2}}) var<storage, read_write> velocity_y: array<f32>;
 @group(0) @binding({{FIELD_BINDING_3}}) var<storage, read_write> velocity_z: array<f32>;
 
-@compute @workgroup_size({{WORKGROUP_SIZE}})
+@compute @workgroup_size(WORKGROUP_SIZE)
 fn update_fields(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
     let cell = thread_index(gid, groups);
     if cell >= params.cells {

@@ -33,7 +33,7 @@ fn moments_of(cell: u32) -> vec4<f32> {
     return vec4<f32>(jx, jy, jz, params.rho0 + drho);
 }
 
-@compute @workgroup_size({{WORKGROUP_SIZE}})
+@compute @workgroup_size(WORKGROUP_SIZE)
 fn update_moving_nodes(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
     let index = thread_index(gid, groups);
     if index >= moving.change_count {
@@ -71,7 +71,7 @@ fn update_moving_nodes(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(n
     exchange[index] = -moments_of(cell);
 }
 
-@compute @workgroup_size({{WORKGROUP_SIZE}})
+@compute @workgroup_size(WORKGROUP_SIZE)
 fn apply_node_flags(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
     let index = thread_index(gid, groups);
     if index >= moving.change_count {

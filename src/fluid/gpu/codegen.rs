@@ -96,7 +96,6 @@ pub fn stream_collide(
                 ("PULL", pull),
                 ("COLLIDE", collide),
                 ("STORE", store),
-                ("WORKGROUP_SIZE", workgroup.to_string()),
             ],
         ),
     )
@@ -168,7 +167,6 @@ pub fn bounce_back_links(layout: &PopulationLayout) -> String {
                 ),
                 ("DYNAMIC_ACCESS", dynamic_access(layout)),
                 ("DRHO_AT_CELL", drho_at_cell(layout)),
-                ("WORKGROUP_SIZE", WORKGROUP_SIZE.to_string()),
             ],
         ),
     )
@@ -220,7 +218,6 @@ pub fn update_moving_nodes(layout: &PopulationLayout) -> String {
                 ("MOMENTS", moments()),
                 ("NEIGHBOUR_DENSITIES", neighbours),
                 ("STORE_EQUILIBRIUM", store),
-                ("WORKGROUP_SIZE", WORKGROUP_SIZE.to_string()),
             ],
         ),
     )
@@ -244,7 +241,6 @@ pub fn update_fields(layout: &PopulationLayout) -> String {
                 ("FIELD_BINDING_3", (first_field + 3).to_string()),
                 ("LOAD_AT_CELL", load),
                 ("MOMENTS", moments()),
-                ("WORKGROUP_SIZE", WORKGROUP_SIZE.to_string()),
             ],
         ),
     )
