@@ -142,6 +142,12 @@ struct ChunkScratch {
 /// and 100-200 us from outside it (library callers, tests), more than small bodies take.
 const PARALLEL_MIN_TRIANGLES: usize = 20_000;
 
+/// Whether `cell` is fluid: neither a fixed solid nor covered by a body (`cover` is the cover's
+/// per-cell slot, 0 when uncovered).
+fn fluid_cell(fixed_solid: &[bool], cover: &[u32], cell: usize) -> bool {
+    !fixed_solid[cell] && cover[cell] == 0
+}
+
 /// The links (with their owners) made from one run of kept crossings, and the crossings of that
 /// run that a fixed wall nearer along the link shadows.
 #[derive(Debug, Default)]
@@ -173,9 +179,9 @@ pub struct Coupling {
     body_cover: Vec<(Vec<ColumnHit>, Vec<Covered>)>,
     chunks: Vec<ChunkScratch>,
     /// Per body, whether its candidates are found again this step; and the chunks of triangles
-    /// (body, stale, first, end) the crossings are found in. Kept, like all scratch here.
+    /// (body, first, end) the crossings are found in. Kept, like all scratch here.
     stale: Vec<bool>,
-    work: Vec<(u32, bool, usize, usize)>,
+    work: Vec<(u32, usize, usize)>,
     assembly: Vec<AssemblyRun>,
     table: CrossingTable,
     links: Vec<Link>,
@@ -450,7 +456,7 @@ impl Coupling {
     }
 
     fn is_fluid(&self, cell: usize) -> bool {
-        !self.fixed_solid[cell] && self.cover.slot[cell] == 0
+        fluid_cell(&self.fixed_solid, &self.cover.slot, cell)
     }
 
     /// Whether a body's nodes have moved more than [`CANDIDATE_MARGIN`] from where its candidate
@@ -486,20 +492,20 @@ impl Coupling {
         for (b, tris) in self.triangles.iter().enumerate() {
             for from in (0..tris.len()).step_by(CHUNK) {
                 let to = (from + CHUNK).min(tris.len());
-                self.work.push((b as u32, self.stale[b], from, to));
+                self.work.push((b as u32, from, to));
             }
         }
         let parts = self.work.len();
         if self.chunks.len() < parts {
             self.chunks.resize_with(parts, Default::default);
         }
-        let (layout, triangles) = (&self.layout, &self.triangles);
+        let (layout, triangles, stale) = (&self.layout, &self.triangles, &self.stale);
         self.chunks[..parts]
             .par_iter_mut()
             .zip(self.work.par_iter())
-            .for_each(|(scratch, &(body, stale, from, to))| {
+            .for_each(|(scratch, &(body, from, to))| {
                 let tris = &triangles[body as usize][from..to];
-                if stale || scratch.starts.len() != tris.len() {
+                if stale[body as usize] || scratch.starts.len() != tris.len() {
                     scratch.candidates.clear();
                     scratch.starts.clear();
                     for t in tris {
@@ -552,7 +558,7 @@ impl Coupling {
         let grid = self.layout.grid;
         let (fixed_solid, cover, table) = (&self.fixed_solid, &self.cover.slot, &self.table);
         let obstacle_q = &self.obstacle_q;
-        let is_fluid = |cell: usize| !fixed_solid[cell] && cover[cell] == 0;
+        let is_fluid = |cell: usize| fluid_cell(fixed_solid, cover, cell);
         self.assembly[..parts]
             .par_iter_mut()
             .zip(crossings.par_chunks(RUN))
