@@ -894,7 +894,8 @@ fn parse_workgroups(list: &[String]) -> Result<Vec<u32>> {
         .map(|w| {
             w.parse::<u32>().map_err(|_| {
                 anyhow::anyhow!(
-                    "--workgroup {w}: a workgroup size is a power of two from 32 to the adapter's                      limit, or `all`"
+                    "--workgroup {w}: a workgroup size is a power of two from 32 to the adapter's \
+                     limit, or `all`"
                 )
             })
         })

@@ -397,7 +397,7 @@ fn bench_refuses_workgroups_it_cannot_run() {
     for (args, want) in [
         (
             vec!["--backend", "cpu-f32", "--workgroup", "big"],
-            "power of two",
+            "power of two from 32 to the adapter's limit, or `all`",
         ),
         (
             vec!["--backend", "cpu-f32", "--workgroup=-64"],
