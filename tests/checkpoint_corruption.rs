@@ -25,7 +25,8 @@ fn checkpoint() -> Checkpoint {
         size: SIZE,
         populations: (0..19 * CELLS)
             .map(|i| ((i * 37 % 101) as f64 - 50.0) * 1e-5)
-            .collect(),
+            .collect::<Vec<f64>>()
+            .into(),
         arrays: [
             (
                 "body_0_positions".to_string(),
@@ -56,6 +57,7 @@ fn layout() -> CheckpointLayout {
         scene_text: ck.scene_text,
         max_step: 1000,
         population_bound: 1.0,
+        f32_populations: false,
     }
 }
 

@@ -283,7 +283,10 @@ fn checkpoints_round_trip_and_replace_the_previous_one_whole() -> Result<()> {
         step: 1234,
         time: 1234.0,
         size: GEOMETRY.size,
-        populations: (0..19 * cells).map(|i| i as f64 * 1e-6 - 0.003).collect(),
+        populations: (0..19 * cells)
+            .map(|i| i as f64 * 1e-6 - 0.003)
+            .collect::<Vec<f64>>()
+            .into(),
         arrays: [("solid_positions".to_string(), vec![1.0, 2.0, 3.0])]
             .into_iter()
             .collect(),
@@ -297,6 +300,7 @@ fn checkpoints_round_trip_and_replace_the_previous_one_whole() -> Result<()> {
         scene_text: cp.scene_text.clone(),
         max_step: 10_000,
         population_bound: 1.0,
+        f32_populations: false,
     };
     write_checkpoint(&path, &cp)?;
     assert_eq!(read_checkpoint(&path, &layout)?, cp);
@@ -315,5 +319,89 @@ fn checkpoints_round_trip_and_replace_the_previous_one_whole() -> Result<()> {
         .err()
         .context("a results file is not a checkpoint")?;
     assert!(matches!(err, OutputError::NotACheckpoint { .. }), "{err}");
+    Ok(())
+}
+
+/// A checkpoint of an f32 run keeps its populations in f32 on the host and as f64 in the file
+/// (what h5py and older readers expect). Read back in f32 they are the same values, read in f64
+/// they are those values widened, and an f64 file read into f32 rounds each value to nearest. A
+/// value beyond f32's range in the file (HDF5 turns it into infinity or the largest f32, never
+/// into something small) is refused by the same bound as any other.
+#[test]
+fn f32_checkpoints_round_trip_exactly_and_refuse_values_beyond_f32() -> Result<()> {
+    let dir = tempfile::tempdir()?;
+    let path = dir.path().join("f32.ckpt.h5");
+    let cells = GEOMETRY.cells();
+    // Values that need all of f32's digits, so that any rounding on the way would show.
+    let g32: Vec<f32> = (0..19 * cells)
+        .map(|i| (i as f32 * 0.618_034).sin() * 1.0e-3 + 1.0e-9 * i as f32)
+        .collect();
+    let cp = Checkpoint {
+        step: 40,
+        time: 40.0,
+        size: GEOMETRY.size,
+        populations: g32.clone().into(),
+        arrays: Default::default(),
+        scene_text: "[domain]\n".into(),
+    };
+    let mut layout = CheckpointLayout {
+        size: GEOMETRY.size,
+        directions: 19,
+        arrays: Default::default(),
+        variable_arrays: Default::default(),
+        scene_text: cp.scene_text.clone(),
+        max_step: 100,
+        population_bound: 1.0,
+        f32_populations: true,
+    };
+    write_checkpoint(&path, &cp)?;
+    assert_eq!(read_checkpoint(&path, &layout)?, cp, "read back in f32");
+    let file = hdf5::File::open(&path)?;
+    let stored = file.dataset("populations")?;
+    assert_eq!(
+        stored.dtype()?.to_descriptor()?,
+        hdf5::types::TypeDescriptor::Float(hdf5::types::FloatSize::U8),
+        "the file stores f64"
+    );
+    drop((stored, file));
+    layout.f32_populations = false;
+    let widened: Vec<f64> = g32.iter().map(|&v| v as f64).collect();
+    assert_eq!(
+        read_checkpoint(&path, &layout)?.populations,
+        widened.into(),
+        "read back in f64"
+    );
+
+    // An f64 checkpoint resumed by an f32 backend: each value rounded to nearest.
+    let g64: Vec<f64> = (0..19 * cells)
+        .map(|i| (i as f64 * 0.618_034).sin() * 1.0e-3)
+        .collect();
+    let cp64 = Checkpoint {
+        populations: g64.clone().into(),
+        ..cp.clone()
+    };
+    write_checkpoint(&path, &cp64)?;
+    layout.f32_populations = true;
+    let rounded: Vec<f32> = g64.iter().map(|&v| v as f32).collect();
+    assert_eq!(read_checkpoint(&path, &layout)?.populations, rounded.into());
+
+    // Hostile: values past f32's range in an otherwise valid file.
+    for bad in [1.0e300, -1.0e39, f64::MAX] {
+        let mut g = g64.clone();
+        g[7 * cells + 3] = bad;
+        let hostile = Checkpoint {
+            populations: g.into(),
+            ..cp.clone()
+        };
+        write_checkpoint(&path, &hostile)?;
+        let err = read_checkpoint(&path, &layout)
+            .err()
+            .with_context(|| format!("{bad:e} should be refused"))?;
+        assert!(
+            matches!(err, OutputError::Mismatch { .. })
+                && err.to_string().contains("population 7 of cell 3"),
+            "{bad:e}: {err}"
+        );
+    }
     Ok(())
 }

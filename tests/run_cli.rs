@@ -264,14 +264,41 @@ fn run_to(scene: &Path, out: &Path, steps: u64, resume: Option<&Path>) {
 #[test]
 fn a_run_resumed_from_its_checkpoint_ends_exactly_where_an_uninterrupted_run_ends() {
     let dir = tempfile::tempdir().expect("temporary directory");
-    let scene = dir.path().join("resume.toml");
-    std::fs::write(&scene, resumable_scene()).expect("write scene");
-    let whole = dir.path().join("whole.h5");
+    resumes_to_the_bit(dir.path(), &resumable_scene());
+}
+
+/// An f32 run's checkpoint holds its populations as they were (the file's f64 values are f32
+/// values widened), so resuming from it loses nothing either.
+#[test]
+fn an_f32_run_resumed_from_its_checkpoint_ends_exactly_where_an_uninterrupted_run_ends() {
+    let scene = resumable_scene() + "\n[fluid]\nprecision = \"f32\"\n";
+    let dir = tempfile::tempdir().expect("temporary directory");
+    let checkpoint = resumes_to_the_bit(dir.path(), &scene);
+    let g: Vec<f64> = hdf5::File::open(&checkpoint)
+        .expect("reopens")
+        .dataset("populations")
+        .expect("populations")
+        .read_raw()
+        .expect("values");
+    assert!(g.iter().any(|&v| v != 0.0), "the flow has started");
+    assert!(
+        g.iter().all(|&v| v == v as f32 as f64),
+        "every stored value is an f32 value"
+    );
+}
+
+/// Runs `text` in `dir` 60 steps whole and 30 + 30 steps through a checkpoint, requires the two
+/// to agree to the bit, and returns the checkpoint's path.
+fn resumes_to_the_bit(dir: &Path, text: &str) -> std::path::PathBuf {
+    let scene = dir.join("resume.toml");
+    std::fs::write(&scene, text).expect("write scene");
+    let whole = dir.join("whole.h5");
     run_to(&scene, &whole, 60, None);
-    let first = dir.path().join("first.h5");
+    let first = dir.join("first.h5");
     run_to(&scene, &first, 30, None);
-    let second = dir.path().join("second.h5");
-    run_to(&scene, &second, 60, Some(&first.with_extension("ckpt.h5")));
+    let second = dir.join("second.h5");
+    let checkpoint = first.with_extension("ckpt.h5");
+    run_to(&scene, &second, 60, Some(&checkpoint));
 
     let read = |path: &Path, name: &str| -> Vec<f64> {
         hdf5::File::open(path)
@@ -299,6 +326,7 @@ fn a_run_resumed_from_its_checkpoint_ends_exactly_where_an_uninterrupted_run_end
         Some(&30.0),
         "the resumed run records from the checkpoint's step on"
     );
+    checkpoint
 }
 
 #[test]

@@ -560,3 +560,61 @@ every = 0
         }
     }
 }
+
+/// The whole-state check of a run's last step, which searches the populations where the backend
+/// keeps them, reports the first one beyond the bound by its direction and place, and a checkpoint
+/// of that state is refused; in f32 as in f64 (the CPU's two precisions).
+#[test]
+fn a_population_beyond_the_bound_is_named_by_the_whole_state_check() {
+    for precision in ["f64", "f32"] {
+        let text = format!(
+            "[domain]\nsize = [4, 3, 2]\n[fluid]\ntau = 0.8\nprecision = \"{precision}\"\n[run]\nsteps = 10\n"
+        );
+        let mut sim = simulation(&text);
+        for _ in 0..3 {
+            sim.step().expect("step");
+        }
+        sim.check_state().expect("a state at rest passes");
+        let mut ck = sim.checkpoint(&text).expect("checkpoint");
+        let layout = &sim.plan().layout;
+        let cells = layout.grid.cells();
+        // Populations 5 and its opposite of the scene's cell (1, 1, 1), centred at (1.5, 1.5,
+        // 1.5), and a pair of a direction stored after them in another cell: in opposite pairs,
+        // so that the cells' momentum stays zero and only the populations are beyond the bound.
+        use ciliasim::lattice::OPPOSITE;
+        let (cell, later) = (layout.cell_of([1, 1, 1]), layout.cell_of([2, 0, 0]));
+        assert_eq!(layout.position(cell), [1.5; 3]);
+        assert!(
+            OPPOSITE[5] > 5 && OPPOSITE[11] > 5,
+            "pairs stored after direction 5"
+        );
+        let mut g = ck.populations.to_f64();
+        for (i, c, v) in [(5, cell, 1.25), (11, later, 1.1)] {
+            g[i * cells + c] = v;
+            g[OPPOSITE[i] * cells + c] = v;
+        }
+        ck.populations = match ck.populations {
+            ciliasim::fluid::Populations::F64(_) => g.into(),
+            ciliasim::fluid::Populations::F32(_) => {
+                g.iter().map(|&v| v as f32).collect::<Vec<f32>>().into()
+            }
+        };
+        sim.restore(&ck, &text).expect("restores");
+        let err = sim
+            .check_state()
+            .expect_err("the state is beyond the bound");
+        let msg = err.to_string();
+        assert!(
+            msg.contains("population 5 at (1.5, 1.5, 1.5)") && msg.contains("1.25e0"),
+            "{precision}: {msg}"
+        );
+        let refused = sim
+            .checked_checkpoint(&text)
+            .expect_err("no checkpoint of it");
+        assert_eq!(
+            refused.to_string(),
+            msg,
+            "{precision}: the checkpoint's refusal"
+        );
+    }
+}

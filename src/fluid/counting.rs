@@ -155,6 +155,18 @@ impl FluidSolver for CountingFluid {
         bump(&self.counts.set_populations);
         self.inner.set_populations(g)
     }
+    fn stored_populations(&mut self) -> Result<super::Populations, FluidError> {
+        bump(&self.counts.populations);
+        self.inner.stored_populations()
+    }
+    fn set_stored_populations(&mut self, g: &super::Populations) -> Result<(), FluidError> {
+        bump(&self.counts.set_populations);
+        self.inner.set_stored_populations(g)
+    }
+    fn population_outside(&mut self, bound: f64) -> Result<Option<(usize, f64)>, FluidError> {
+        bump(&self.counts.populations);
+        self.inner.population_outside(bound)
+    }
     fn host_waits(&self) -> HostWaits {
         self.inner.host_waits()
     }

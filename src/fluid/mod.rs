@@ -33,8 +33,10 @@ pub mod fluctuations;
 pub mod geometry;
 pub mod gpu;
 pub mod links;
+pub mod populations;
 
 pub use collision::{Collision, Relaxation};
+pub use populations::Populations;
 
 use crate::lattice::Q;
 
@@ -349,6 +351,31 @@ pub trait FluidSolver {
     fn populations(&mut self) -> Result<Vec<f64>, FluidError>;
     /// Overwrites the population deviations (same layout as [`FluidSolver::populations`]).
     fn set_populations(&mut self, g: &[f64]) -> Result<(), FluidError>;
+    /// The population deviations in the precision this backend stores them in (f32 for 16-bit
+    /// storage, which widens to it exactly), for checkpoints: half the host memory of
+    /// [`FluidSolver::populations`] for an f32 lattice, and nothing rounded.
+    fn stored_populations(&mut self) -> Result<Populations, FluidError> {
+        self.populations().map(Populations::F64)
+    }
+    /// Whether [`FluidSolver::stored_populations`] gives f32 (the backend keeps f32 or 16 bits).
+    fn stored_populations_are_f32(&self) -> bool {
+        matches!(self.precision(), "f32" | "f16")
+    }
+    /// Overwrites the population deviations from a copy in either precision (a checkpoint's).
+    fn set_stored_populations(&mut self, g: &Populations) -> Result<(), FluidError> {
+        match g {
+            Populations::F64(v) => self.set_populations(v),
+            Populations::F32(v) => {
+                self.set_populations(&v.iter().map(|&x| x as f64).collect::<Vec<_>>())
+            }
+        }
+    }
+    /// The first population deviation (index in the layout of [`FluidSolver::populations`], and
+    /// value) that is not finite or exceeds `bound` in magnitude: the whole-state check of a
+    /// run's last step. A backend that holds its lattice on the host searches it in place.
+    fn population_outside(&mut self, bound: f64) -> Result<Option<(usize, f64)>, FluidError> {
+        Ok(self.stored_populations()?.first_outside(bound))
+    }
     /// Sets every fluid cell to the equilibrium of the rest density moving at `u` (the initial
     /// flow of a scene), without the host holding all populations at once where the backend
     /// can avoid it.

@@ -33,6 +33,7 @@ use hdf5::{File, FileBuilder, H5Type};
 
 use super::digest::{Digest, digest};
 use super::{Checkpoint, CheckpointLayout, OutputError};
+use crate::fluid::Populations;
 
 const FORMAT: &str = "ciliasim-checkpoint";
 const FORMAT_VERSION: u32 = 2;
@@ -160,10 +161,14 @@ fn write_hdf5(
         .and_then(|a| a.write_raw(&checkpoint.size.map(|n| n as u64)))
         .map_err(write_err("size"))?;
     let [nx, ny, nz] = checkpoint.size;
+    // Stored as f64 whatever the run's precision; HDF5 widens f32 values exactly.
     file.new_dataset::<f64>()
         .shape([q, nz, ny, nx])
         .create("populations")
-        .and_then(|d| d.write_raw(&checkpoint.populations))
+        .and_then(|d| match &checkpoint.populations {
+            Populations::F64(v) => d.write_raw(v),
+            Populations::F32(v) => d.write_raw(v),
+        })
         .map_err(write_err("/populations"))?;
     if !checkpoint.arrays.is_empty() {
         let arrays = file.create_group("arrays").map_err(write_err("/arrays"))?;
@@ -447,13 +452,13 @@ pub fn read_checkpoint(
         f64::type_descriptor(),
         &[expected.directions, nz, ny, nx],
     )?;
-    let populations: Vec<f64> = ds.read_raw().map_err(read_err("/populations"))?;
+    let populations = if expected.f32_populations {
+        Populations::F32(ds.read_raw().map_err(read_err("/populations"))?)
+    } else {
+        Populations::F64(ds.read_raw().map_err(read_err("/populations"))?)
+    };
     let bound = expected.population_bound;
-    if let Some((i, g)) = populations
-        .iter()
-        .enumerate()
-        .find(|(_, g)| !(g.is_finite() && g.abs() <= bound))
-    {
+    if let Some((i, g)) = populations.first_outside(bound) {
         let cells = nx * ny * nz;
         return Err(mismatch(format!(
             "population {} of cell {} is {g:e}, beyond the bound {bound:e} of a stable state",

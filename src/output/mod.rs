@@ -88,8 +88,9 @@ pub struct Checkpoint {
     pub time: f64,
     /// Cells along x, y, z.
     pub size: [usize; 3],
-    /// Population deviations, direction-major: population i of cell c at i * cells + c.
-    pub populations: Vec<f64>,
+    /// Population deviations, direction-major: population i of cell c at i * cells + c, in the
+    /// precision the fluid backend keeps them in (the file stores f64 either way).
+    pub populations: crate::fluid::Populations,
     /// Any further state, by name (a name is an HDF5 link name: no `/`).
     pub arrays: std::collections::BTreeMap<String, Vec<f64>>,
     /// The scene text of the run, so a restart can refuse a different scene. The file stores it
@@ -117,6 +118,10 @@ pub struct CheckpointLayout {
     pub max_step: u64,
     /// The largest population deviation |f_i - w_i rho_0| a stable state has.
     pub population_bound: f64,
+    /// Read the populations into f32, for a backend that keeps them in f32 or 16 bits: half the
+    /// memory of an f64 copy. An f64 file's values round to nearest, as the backend would round
+    /// them; an f32 run's checkpoint holds f32 values and comes back unchanged.
+    pub f32_populations: bool,
 }
 
 /// Who made a results file, with what, and from which scene. Written once, as root attributes.

@@ -178,7 +178,8 @@ pub fn unit(v: [f64; 3]) -> Option<[f64; 3]> {
 pub struct MemoryEstimate {
     /// Two population lattices, the solid mask and the read-back fields.
     pub fluid: u64,
-    /// The checkpoint copy of the populations (always f64).
+    /// The copy of the populations that checkpoints and the last step's check go through, in the
+    /// backend's precision (f32 for a GPU run).
     pub checkpoint: u64,
     /// Wall links of the faces and obstacles.
     pub links: u64,
@@ -199,19 +200,20 @@ impl MemoryEstimate {
         let per_cell = 2 * Q as u64 * value_bytes + FIELD_BYTES_PER_CELL;
         Self {
             fluid: cells.saturating_mul(per_cell),
-            checkpoint: cells.saturating_mul(Q as u64 * 8),
+            checkpoint: cells.saturating_mul(Q as u64 * value_bytes),
             ..Self::default()
         }
     }
 
     /// The host side of a GPU run's fluid of `cells` cells: the masks and the field read-backs
-    /// (the populations are on the device), and the f64 population copy with its f32 staging that
-    /// the last step's whole-state check and checkpoints pass through (the initial flow is built
-    /// straight into each device buffer's stored bytes, `FluidSolver::set_uniform_flow`).
+    /// (the populations are on the device), and the f32 population copy that the last step's
+    /// whole-state check and checkpoints pass through, with a staging buffer of at most the whole
+    /// f32 lattice (one device buffer's worth; the initial flow is built straight into each
+    /// device buffer's stored bytes, `FluidSolver::set_uniform_flow`).
     pub fn gpu_host(cells: u64) -> Self {
         Self {
             fluid: cells.saturating_mul(GPU_HOST_FIELD_BYTES_PER_CELL),
-            checkpoint: cells.saturating_mul(Q as u64 * (8 + 4)),
+            checkpoint: cells.saturating_mul(Q as u64 * (4 + 4)),
             ..Self::default()
         }
     }

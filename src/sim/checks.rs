@@ -131,8 +131,9 @@ impl Simulation {
     /// [`Simulation::diagnostics`] and every population finite and within [`POPULATION_BOUND`].
     pub fn check_state(&mut self) -> Result<(Diagnostics, Fields), SimError> {
         let checked = self.diagnostics()?;
-        let populations = self.fluid.populations()?;
-        self.check_populations(&populations)?;
+        let bound = POPULATION_BOUND * self.plan.rho0;
+        let outside = self.fluid.population_outside(bound)?;
+        self.population_error(outside)?;
         Ok(checked)
     }
 
@@ -144,7 +145,8 @@ impl Simulation {
     ) -> Result<crate::output::Checkpoint, SimError> {
         self.diagnostics()?;
         let ck = self.checkpoint(scene_text)?;
-        self.check_populations(&ck.populations)?;
+        let bound = POPULATION_BOUND * self.plan.rho0;
+        self.population_error(ck.populations.first_outside(bound))?;
         for (name, values) in &ck.arrays {
             if let Some(v) = values.iter().find(|v| !v.is_finite()) {
                 return Err(SimError::Unstable {
@@ -181,29 +183,27 @@ impl Simulation {
             scene_text: scene_text.into(),
             max_step: self.plan.steps.max(self.step),
             population_bound: POPULATION_BOUND * self.plan.rho0,
+            f32_populations: self.fluid.stored_populations_are_f32(),
         }
     }
 
-    fn check_populations(&self, populations: &[f64]) -> Result<(), SimError> {
+    /// The unstable-state error for population `outside` (index and value), if there is one.
+    fn population_error(&self, outside: Option<(usize, f64)>) -> Result<(), SimError> {
         let bound = POPULATION_BOUND * self.plan.rho0;
         let cells = self.plan.layout.grid.cells();
-        match populations
-            .iter()
-            .position(|g| !(g.is_finite() && g.abs() <= bound))
-        {
+        match outside {
             None => Ok(()),
-            Some(i) => {
+            Some((i, value)) => {
                 let p = self.plan.layout.position(i % cells);
                 Err(SimError::Unstable {
                     step: self.step,
                     cause: format!(
-                        "population {} at ({:.1}, {:.1}, {:.1}) deviates from its rest value by {:e}, \
+                        "population {} at ({:.1}, {:.1}, {:.1}) deviates from its rest value by {value:e}, \
                          beyond the bound {bound} of any state below twice the rest density and the speed of sound",
                         i / cells,
                         p[0],
                         p[1],
                         p[2],
-                        populations[i]
                     ),
                 })
             }

@@ -363,7 +363,7 @@ impl Simulation {
             step: self.step,
             time: self.step as f64,
             size: [g.nx, g.ny, g.nz],
-            populations: self.fluid.populations()?,
+            populations: self.fluid.stored_populations()?,
             arrays,
             scene_text: scene_text.into(),
         })
@@ -388,7 +388,7 @@ impl Simulation {
                 [g.nx, g.ny, g.nz]
             )));
         }
-        self.fluid.set_populations(&ck.populations)?;
+        self.fluid.set_stored_populations(&ck.populations)?;
         if self.plan.fluctuations.is_some() {
             // The draws of the steps to come are those an uninterrupted run would make.
             self.fluid

@@ -14,11 +14,13 @@ pub mod stream_collide;
 pub mod update_fields;
 pub mod update_moving_nodes;
 
+use super::Populations;
 use super::Relaxation;
 use super::boundary::{
     CheckedLinks, MovingLinkChecker, apply_node_changes, check_fixed_links, validate_node_changes,
 };
 use super::fluctuations::{Fluctuations, NoiseModes, step_key};
+use super::populations::Widen;
 use super::{
     Fields, FluidError, FluidSetup, FluidSolver, Grid, Link, LinkForce, NodeChange, NodeExchange,
 };
@@ -26,8 +28,12 @@ use crate::lattice::{Q, W};
 use aligned::AlignedBuf;
 
 /// The floating-point types the CPU backend runs in.
-pub trait Real: num_traits::Float + Send + Sync + Default + std::fmt::Debug + 'static {
+pub trait Real:
+    num_traits::Float + Send + Sync + Default + std::fmt::Debug + Widen + 'static
+{
     const NAME: &'static str;
+    /// A copy of `values` in this precision.
+    fn stored_copy(values: &[Self]) -> Populations;
     fn of(x: f64) -> Self;
     fn as_f64(self) -> f64;
     /// An integer below 2^24, exactly (without a detour through f64, for vectorised loops).
@@ -36,6 +42,9 @@ pub trait Real: num_traits::Float + Send + Sync + Default + std::fmt::Debug + 's
 
 impl Real for f32 {
     const NAME: &'static str = "f32";
+    fn stored_copy(values: &[Self]) -> Populations {
+        Populations::F32(values.to_vec())
+    }
     #[inline(always)]
     fn of(x: f64) -> Self {
         x as f32
@@ -52,6 +61,9 @@ impl Real for f32 {
 
 impl Real for f64 {
     const NAME: &'static str = "f64";
+    fn stored_copy(values: &[Self]) -> Populations {
+        Populations::F64(values.to_vec())
+    }
     #[inline(always)]
     fn of(x: f64) -> Self {
         x
@@ -344,18 +356,42 @@ impl<T: Real> FluidSolver for CpuFluid<T> {
     }
 
     fn set_populations(&mut self, g: &[f64]) -> Result<(), FluidError> {
-        if g.len() != self.current.len() {
-            return Err(FluidError::BadLength {
-                what: "populations",
-                got: g.len(),
-                want: self.current.len(),
-            });
-        }
-        for (d, s) in self.current.iter_mut().zip(g) {
-            *d = T::of(*s);
-        }
-        Ok(())
+        fill(&mut self.current, g, T::of)
     }
+
+    fn stored_populations(&mut self) -> Result<Populations, FluidError> {
+        Ok(T::stored_copy(&self.current))
+    }
+
+    fn set_stored_populations(&mut self, g: &Populations) -> Result<(), FluidError> {
+        match g {
+            Populations::F64(v) => fill(&mut self.current, v, T::of),
+            Populations::F32(v) => fill(&mut self.current, v, |x| T::of(x as f64)),
+        }
+    }
+
+    fn population_outside(&mut self, bound: f64) -> Result<Option<(usize, f64)>, FluidError> {
+        // In place: the lattice is on the host already, so no copy of it is made.
+        Ok(crate::fluid::populations::first_outside(
+            &self.current,
+            bound,
+        ))
+    }
+}
+
+/// Overwrites `dst` with `src` converted by `of`, if the lengths agree.
+fn fill<T, S: Copy>(dst: &mut [T], src: &[S], of: impl Fn(S) -> T) -> Result<(), FluidError> {
+    if src.len() != dst.len() {
+        return Err(FluidError::BadLength {
+            what: "populations",
+            got: src.len(),
+            want: dst.len(),
+        });
+    }
+    for (d, s) in dst.iter_mut().zip(src) {
+        *d = of(*s);
+    }
+    Ok(())
 }
 
 /// The processor's model name (Linux /proc/cpuinfo), or the architecture where that is unknown.

@@ -934,54 +934,23 @@ impl FluidSolver for GpuFluid {
     }
 
     fn populations(&mut self) -> Result<Vec<f64>, FluidError> {
-        let n = self.layout.cells as usize;
-        let mut out = vec![0.0; Q * n];
-        let storage = self.layout.storage;
-        for b in 0..self.layout.buffers {
-            let bytes = self.layout.buffer_bytes(b);
-            let staging = self.download.buffer(&self.gpu.device, bytes);
-            let mut enc = self.gpu.device.create_command_encoder(&Default::default());
-            enc.copy_buffer_to_buffer(&self.lattices[self.current][b], 0, staging, 0, bytes);
-            self.gpu.queue.submit([enc.finish()]);
-            let range = self.layout.directions_in(b);
-            let out = &mut out[range.start * n..range.end * n];
-            self.download
-                .read_bytes(&self.gpu, bytes, |v| match storage {
-                    Storage::F32 => {
-                        let v: &[f32] = bytemuck::cast_slice(v);
-                        for (d, s) in out.iter_mut().zip(v) {
-                            *d = *s as f64;
-                        }
-                    }
-                    Storage::F16 => {
-                        let v: &[u16] = bytemuck::cast_slice(v);
-                        for (d, s) in out.iter_mut().zip(v) {
-                            *d = half::f16::from_bits(*s).to_f64() / HALF_SCALE;
-                        }
-                    }
-                })?;
-        }
-        Ok(out)
+        self.read_populations()
     }
 
     fn set_populations(&mut self, g: &[f64]) -> Result<(), FluidError> {
-        let n = self.layout.cells as usize;
-        if g.len() != Q * n {
-            return Err(FluidError::BadLength {
-                what: "populations",
-                got: g.len(),
-                want: Q * n,
-            });
+        self.write_populations(g)
+    }
+
+    fn stored_populations(&mut self) -> Result<crate::fluid::Populations, FluidError> {
+        // f32 holds both storages exactly: 16-bit values are deviations times a power of two.
+        self.read_populations().map(crate::fluid::Populations::F32)
+    }
+
+    fn set_stored_populations(&mut self, g: &crate::fluid::Populations) -> Result<(), FluidError> {
+        match g {
+            crate::fluid::Populations::F64(v) => self.write_populations(v),
+            crate::fluid::Populations::F32(v) => self.write_populations(v),
         }
-        for b in 0..self.layout.buffers {
-            let r = self.layout.directions_in(b);
-            let values = g[r.start * n..r.end * n].iter().copied();
-            let bytes = stored_bytes(self.layout.storage, values);
-            self.gpu
-                .queue
-                .write_buffer(&self.lattices[self.current][b], 0, &bytes);
-        }
-        self.gpu.wait()
     }
 
     fn set_uniform_flow(&mut self, u: [f64; 3]) -> Result<(), FluidError> {
@@ -1000,6 +969,67 @@ impl FluidSolver for GpuFluid {
                 .write_buffer(&self.lattices[self.current][b], 0, &bytes);
             // Each write is staged until the next submission: wait, so that the staging memory
             // does not grow to the whole lattice.
+            self.gpu.queue.submit([]);
+            self.gpu.wait()?;
+        }
+        Ok(())
+    }
+}
+
+/// Population transfers in either host precision, one device buffer at a time.
+impl GpuFluid {
+    /// Reads every population deviation back into a host array of `V`, widening exactly.
+    fn read_populations<V: From<f32> + Copy + Default>(&mut self) -> Result<Vec<V>, FluidError> {
+        let n = self.layout.cells as usize;
+        let mut out = vec![V::default(); Q * n];
+        let storage = self.layout.storage;
+        for b in 0..self.layout.buffers {
+            let bytes = self.layout.buffer_bytes(b);
+            let staging = self.download.buffer(&self.gpu.device, bytes);
+            let mut enc = self.gpu.device.create_command_encoder(&Default::default());
+            enc.copy_buffer_to_buffer(&self.lattices[self.current][b], 0, staging, 0, bytes);
+            self.gpu.queue.submit([enc.finish()]);
+            let range = self.layout.directions_in(b);
+            let out = &mut out[range.start * n..range.end * n];
+            self.download
+                .read_bytes(&self.gpu, bytes, |v| match storage {
+                    Storage::F32 => {
+                        let v: &[f32] = bytemuck::cast_slice(v);
+                        for (d, s) in out.iter_mut().zip(v) {
+                            *d = V::from(*s);
+                        }
+                    }
+                    Storage::F16 => {
+                        // A power-of-two scale: the quotient is exact in f32.
+                        let scale = HALF_SCALE as f32;
+                        let v: &[u16] = bytemuck::cast_slice(v);
+                        for (d, s) in out.iter_mut().zip(v) {
+                            *d = V::from(half::f16::from_bits(*s).to_f32() / scale);
+                        }
+                    }
+                })?;
+        }
+        Ok(out)
+    }
+
+    /// Overwrites every population deviation from a host array of `V`.
+    fn write_populations<V: Into<f64> + Copy>(&mut self, g: &[V]) -> Result<(), FluidError> {
+        let n = self.layout.cells as usize;
+        if g.len() != Q * n {
+            return Err(FluidError::BadLength {
+                what: "populations",
+                got: g.len(),
+                want: Q * n,
+            });
+        }
+        for b in 0..self.layout.buffers {
+            let r = self.layout.directions_in(b);
+            let values = g[r.start * n..r.end * n].iter().map(|&v| v.into());
+            let bytes = stored_bytes(self.layout.storage, values);
+            self.gpu
+                .queue
+                .write_buffer(&self.lattices[self.current][b], 0, &bytes);
+            // As in `set_uniform_flow`: one buffer's staging at a time, not the whole lattice's.
             self.gpu.queue.submit([]);
             self.gpu.wait()?;
         }

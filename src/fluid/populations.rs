@@ -1,0 +1,139 @@
+//! A copy of a lattice's population deviations in the precision its backend stores them in.
+//!
+//! A checkpoint and the whole-state check need every population once. Held as f64 whatever the
+//! backend, that copy was 152 bytes a cell, twice the f32 lattice it was taken from; held in the
+//! backend's own precision it is 76 bytes for f32 (and for 16-bit GPU storage, whose values
+//! widen to f32 exactly) and nothing is rounded on the way out or back in.
+
+/// Population deviations g_i, direction-major (population i of cell c at i * cells + c).
+#[derive(Clone, Debug, PartialEq)]
+pub enum Populations {
+    F64(Vec<f64>),
+    F32(Vec<f32>),
+}
+
+impl Default for Populations {
+    fn default() -> Self {
+        Self::F64(Vec::new())
+    }
+}
+
+impl From<Vec<f64>> for Populations {
+    fn from(v: Vec<f64>) -> Self {
+        Self::F64(v)
+    }
+}
+
+impl From<Vec<f32>> for Populations {
+    fn from(v: Vec<f32>) -> Self {
+        Self::F32(v)
+    }
+}
+
+impl Populations {
+    pub fn len(&self) -> usize {
+        match self {
+            Self::F64(v) => v.len(),
+            Self::F32(v) => v.len(),
+        }
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Bytes of one stored value.
+    pub fn value_bytes(&self) -> usize {
+        match self {
+            Self::F64(_) => 8,
+            Self::F32(_) => 4,
+        }
+    }
+
+    /// Value `i`, widened to f64 (exactly).
+    pub fn get(&self, i: usize) -> f64 {
+        match self {
+            Self::F64(v) => v[i],
+            Self::F32(v) => v[i] as f64,
+        }
+    }
+
+    /// Every value widened to f64, for tests and tools that compare across precisions.
+    pub fn to_f64(&self) -> Vec<f64> {
+        match self {
+            Self::F64(v) => v.clone(),
+            Self::F32(v) => v.iter().map(|&g| g as f64).collect(),
+        }
+    }
+
+    /// The first value (index and value) that is not finite or whose magnitude exceeds `bound`.
+    pub fn first_outside(&self, bound: f64) -> Option<(usize, f64)> {
+        match self {
+            Self::F64(v) => first_outside(v, bound),
+            Self::F32(v) => first_outside(v, bound),
+        }
+    }
+}
+
+/// A value that widens to f64 exactly: the precisions populations are stored in.
+pub trait Widen: Copy + Send + Sync {
+    fn widen(self) -> f64;
+}
+
+impl Widen for f64 {
+    fn widen(self) -> f64 {
+        self
+    }
+}
+
+impl Widen for f32 {
+    fn widen(self) -> f64 {
+        self as f64
+    }
+}
+
+/// The first of `values` (index and value, widened) that is not finite or has a magnitude above
+/// `bound`, searched in parallel from a million values on, with the same answer as a plain scan.
+pub fn first_outside<T: Widen>(values: &[T], bound: f64) -> Option<(usize, f64)> {
+    use rayon::prelude::*;
+    let bad = |g: f64| !(g.is_finite() && g.abs() <= bound);
+    values
+        .par_iter()
+        .with_min_len(1 << 20)
+        .position_first(|g| bad(g.widen()))
+        .map(|i| (i, values[i].widen()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The search finds the first offending value whatever its kind, in both precisions, and in
+    /// the parallel range as in the serial one.
+    #[test]
+    fn first_outside_finds_the_first_bad_value() {
+        for n in [10usize, 3 << 20] {
+            let mut v = vec![0.25_f64; n];
+            assert_eq!(first_outside(&v, 1.0), None);
+            v[n - 1] = f64::NAN;
+            v[n / 2] = -1.5;
+            v[n / 3 + 1] = f64::INFINITY;
+            let want = (n / 3 + 1, f64::INFINITY);
+            assert_eq!(Populations::F64(v.clone()).first_outside(1.0), Some(want));
+            let v32: Vec<f32> = v.iter().map(|&g| g as f32).collect();
+            assert_eq!(Populations::F32(v32).first_outside(1.0), Some(want));
+            // The bound itself is allowed.
+            let edge = vec![1.0_f32, -1.0];
+            assert_eq!(first_outside(&edge, 1.0), None);
+        }
+    }
+
+    #[test]
+    fn values_widen_exactly() {
+        let p = Populations::F32(vec![0.1, -3.5e-8]);
+        assert_eq!(p.to_f64(), vec![0.1_f32 as f64, -3.5e-8_f32 as f64]);
+        assert_eq!(p.get(0), 0.1_f32 as f64);
+        assert_eq!(p.value_bytes(), 4);
+        assert_eq!(p.len(), 2);
+    }
+}
