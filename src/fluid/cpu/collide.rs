@@ -32,10 +32,26 @@ pub fn equilibrium<T: Real>(i: usize, drho: T, rho: T, u: [T; 3]) -> T {
     T::of(W[i]) * (drho + rho * (T::of(3.0) * cu + T::of(4.5) * cu * cu - T::of(1.5) * uu))
 }
 
+/// c_i . v over the non-zero components of c_i alone, in axis order, each +1 or -1 adding or
+/// subtracting its component, as the WGSL kernels write it. A product with a zero component
+/// (`0 * v_a`) cannot be folded away by the compiler (it is -0 or NaN for some v_a), so writing
+/// the full product cost three multiplications and two additions per direction for one addition
+/// at most. The value is that of the full product whenever it is not zero (it may differ in the
+/// sign of a zero, which no later sum keeps) and v is finite.
 #[inline(always)]
-fn dot_c<T: Real>(i: usize, v: [T; 3]) -> T {
+pub(crate) fn dot_c<T: Real>(i: usize, v: [T; 3]) -> T {
     let c = C[i];
-    T::of(c[0] as f64) * v[0] + T::of(c[1] as f64) * v[1] + T::of(c[2] as f64) * v[2]
+    let mut sum: Option<T> = None;
+    for a in 0..3 {
+        sum = match (c[a], sum) {
+            (0, s) => s,
+            (1, None) => Some(v[a]),
+            (_, None) => Some(-v[a]),
+            (1, Some(s)) => Some(s + v[a]),
+            (_, Some(s)) => Some(s - v[a]),
+        };
+    }
+    sum.unwrap_or_else(T::zero)
 }
 
 /// Collides one cell in place. `rho0` is the rest density the deviations are taken from.

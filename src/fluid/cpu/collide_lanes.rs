@@ -4,8 +4,8 @@
 //! Every function here is a line-by-line transcription of its scalar twin in `collide.rs`, with
 //! each scalar statement turned into a loop over lanes and the loops over directions written out
 //! (`each!`), so that C_i and w_i are constants and the compiler vectorises across lanes. The
-//! operations and their order per lane are exactly the scalar ones, products with a zero component
-//! of c_i included, so a lane's result is bit for bit that of `collide::collide`. A change of the
+//! operations and their order per lane are exactly the scalar ones (the dot products with c_i
+//! are `collide::dot_c` itself), so a lane's result is bit for bit that of `collide::collide`. A change of the
 //! physics goes into `collide.rs` (the twin of the WGSL shader) first and is then mirrored here;
 //! the test tests/fluid_cpu_fast_path.rs compares the two.
 
@@ -62,18 +62,16 @@ fn moments<T: Real, const L: usize>(g: &Chunk<T, L>) -> (Lanes<T, L>, [Lanes<T, 
     (drho, j)
 }
 
-/// Twin of `collide::dot_c` for one lane of a lane-wise vector.
+/// `collide::dot_c` for one lane of a lane-wise vector.
 #[inline(always)]
 fn dot_c<T: Real, const L: usize>(i: usize, v: &[Lanes<T, L>; 3], l: usize) -> T {
-    let c = C[i];
-    T::of(c[0] as f64) * v[0][l] + T::of(c[1] as f64) * v[1][l] + T::of(c[2] as f64) * v[2][l]
+    super::collide::dot_c(i, [v[0][l], v[1][l], v[2][l]])
 }
 
-/// Twin of `collide::dot_c` for a vector shared by all lanes.
+/// `collide::dot_c` for a vector shared by all lanes.
 #[inline(always)]
 fn dot_c_uniform<T: Real>(i: usize, v: [T; 3]) -> T {
-    let c = C[i];
-    T::of(c[0] as f64) * v[0] + T::of(c[1] as f64) * v[1] + T::of(c[2] as f64) * v[2]
+    super::collide::dot_c(i, v)
 }
 
 /// Twin of `collide::equilibrium` for one lane.
