@@ -4,8 +4,10 @@
 //!
 //! Grids are chosen for the chunk boundaries (16 cells along x in f32, 8 in f64): rows shorter
 //! than a chunk (1, 2, and 13 in f32), rows with a partial tail (13 in f64, 17, 37), whole chunks
-//! only (32), and chunks that are entirely solid; every operator, with a body force, f64 and f32;
-//! and the thermal variant (every operator but MRT), whose lane-wise noise must equal the
+//! only (32), chunks away from both row ends in rows without solid cells (37 in f32; 17, 32 and 37
+//! in f64: the interior path, which no direction wraps), and chunks that are entirely solid; every
+//! operator, with a body force and without one (the two-rate operators' branch without source
+//! terms), f64 and f32; and the thermal variant (every operator but MRT), whose lane-wise noise must equal the
 //! per-cell `fluctuations::add_noise` after the scalar collision.
 //!
 //! Tolerance: the chunked kernel performs the scalar operations of `collide.rs` in the same order
@@ -79,6 +81,7 @@ fn reference<T: Real>(
     src: &[T],
     dst: &mut [T],
     relax: &Relaxation,
+    force: [f64; 3],
     noise: Option<&StepNoise>,
 ) {
     let (nx, ny, nz) = (grid.nx as i64, grid.ny as i64, grid.nz as i64);
@@ -99,7 +102,7 @@ fn reference<T: Real>(
                     g[i] = src[i * n + (sx + nx * (sy + ny * sz)) as usize];
                 }
                 let drho = g.iter().fold(T::zero(), |s, v| s + *v);
-                collide(&mut g, relax, T::of(RHO0), FORCE.map(T::of));
+                collide(&mut g, relax, T::of(RHO0), force.map(T::of));
                 if let Some(noise) = noise {
                     let rho = T::of(RHO0) + drho;
                     add_noise(&mut g, rho, T::of(noise.kt), &noise.modes, noise.key, cell);
@@ -112,7 +115,7 @@ fn reference<T: Real>(
     }
 }
 
-fn check<T: Real>(size: [usize; 3], solid_fraction: f64, seed: u64) {
+fn check<T: Real>(size: [usize; 3], solid_fraction: f64, force: [f64; 3], seed: u64) {
     let grid = Grid::new(size[0], size[1], size[2]);
     let n = grid.cells();
     let mut rng = Rng(seed);
@@ -140,7 +143,15 @@ fn check<T: Real>(size: [usize; 3], solid_fraction: f64, seed: u64) {
         .collect();
     for (relax, noise) in cases {
         let mut want = before.clone();
-        reference(&grid, &solid, &src, &mut want, &relax, noise.as_ref());
+        reference(
+            &grid,
+            &solid,
+            &src,
+            &mut want,
+            &relax,
+            force,
+            noise.as_ref(),
+        );
         let mut got = before.clone();
         stream_collide_with_noise(
             &grid,
@@ -149,7 +160,7 @@ fn check<T: Real>(size: [usize; 3], solid_fraction: f64, seed: u64) {
             &mut got,
             &relax,
             T::of(RHO0),
-            FORCE.map(T::of),
+            force.map(T::of),
             noise.as_ref(),
         );
         let mut worst = 0.0f64;
@@ -173,7 +184,8 @@ fn check<T: Real>(size: [usize; 3], solid_fraction: f64, seed: u64) {
             }
         }
         eprintln!(
-            "{} {size:?} {relax:?} (thermal: {}): largest difference {:.2} ulps of the cell scale",
+            "{} {size:?} {relax:?} force {force:?} (thermal: {}): largest difference {:.2} ulps \
+             of the cell scale",
             T::NAME,
             noise.is_some(),
             worst / eps
@@ -191,8 +203,10 @@ fn check_all<T: Real>() {
         [2, 1, 5],
     ];
     for (k, size) in sizes.into_iter().enumerate() {
-        check::<T>(size, 0.0, 100 + k as u64);
-        check::<T>(size, 0.2, 200 + k as u64);
+        check::<T>(size, 0.0, FORCE, 100 + k as u64);
+        check::<T>(size, 0.2, FORCE, 200 + k as u64);
+        // Without a body force the two-rate operators take their branch without source terms.
+        check::<T>(size, 0.0, [0.0; 3], 300 + k as u64);
     }
 }
 
@@ -215,6 +229,7 @@ fn streaming_stores_match_cached_stores<T: Real>() {
     let lanes = 64 / std::mem::size_of::<T>();
     for (size, aligned, want_streaming) in [
         ([2 * lanes, 5, 3], true, cfg!(target_arch = "x86_64")),
+        ([4 * lanes, 5, 3], true, cfg!(target_arch = "x86_64")),
         ([2 * lanes + 1, 4, 3], true, false),
         ([2 * lanes, 5, 3], false, false),
     ] {
@@ -223,6 +238,9 @@ fn streaming_stores_match_cached_stores<T: Real>() {
         let mut rng = Rng(7 + size[0] as u64);
         let mut solid: Vec<bool> = (0..n).map(|_| rng.uniform() < 0.05).collect();
         solid[lanes..2 * lanes].fill(true);
+        // Rows 1 and 2 without solid cells: with four chunks a row, their middle two take the
+        // interior path, with its own stores.
+        solid[size[0]..3 * size[0]].fill(false);
         let src = random_lattice::<T>(n, &mut rng);
         let before = random_lattice::<T>(n, &mut rng);
         for relax in operators() {

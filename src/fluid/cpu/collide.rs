@@ -32,6 +32,13 @@ pub fn equilibrium<T: Real>(i: usize, drho: T, rho: T, u: [T; 3]) -> T {
     T::of(W[i]) * (drho + rho * (T::of(3.0) * cu + T::of(4.5) * cu * cu - T::of(1.5) * uu))
 }
 
+/// Whether a body force has a non-zero component, so that the two-rate operators add its source
+/// terms (the per-cell and chunked kernels branch on the same test, so they stay bit for bit alike).
+#[inline(always)]
+pub(crate) fn is_forced<T: Real>(force: [T; 3]) -> bool {
+    force.iter().any(|f| *f != T::zero())
+}
+
 /// c_i . v over the non-zero components of c_i alone, in axis order, each +1 or -1 adding or
 /// subtracting its component, as the WGSL kernels write it. A product with a zero component
 /// (`0 * v_a`) cannot be folded away by the compiler (it is -0 or NaN for some v_a), so writing
@@ -52,6 +59,35 @@ pub(crate) fn dot_c<T: Real>(i: usize, v: [T; 3]) -> T {
         };
     }
     sum.unwrap_or_else(T::zero)
+}
+
+/// c_i c_i : P for a symmetric P ordered xx, yy, zz, xy, xz, yz: the diagonal terms, then twice
+/// the off-diagonal ones, each over the non-zero products of c_i's components alone and in the
+/// order of the full sum, for the reason and with the values of [`dot_c`].
+#[inline(always)]
+pub(crate) fn cc_dot<T: Real>(i: usize, p: [T; 6]) -> T {
+    let c = C[i];
+    let add = |sum: Option<T>, sign: i32, v: T| match (sign, sum) {
+        (0, s) => s,
+        (1, None) => Some(v),
+        (_, None) => Some(-v),
+        (1, Some(s)) => Some(s + v),
+        (_, Some(s)) => Some(s - v),
+    };
+    let mut diagonal = None;
+    for a in 0..3 {
+        diagonal = add(diagonal, c[a] * c[a], p[a]);
+    }
+    let mut off = None;
+    for (k, (a, b)) in [(3, (0, 1)), (4, (0, 2)), (5, (1, 2))] {
+        off = add(off, c[a] * c[b], p[k]);
+    }
+    match (diagonal, off) {
+        (Some(d), Some(o)) => d + T::of(2.0) * o,
+        (Some(d), None) => d,
+        (None, Some(o)) => T::of(2.0) * o,
+        (None, None) => T::zero(),
+    }
 }
 
 /// Collides one cell in place. `rho0` is the rest density the deviations are taken from.
@@ -84,29 +120,38 @@ pub fn collide_two_rate<T: Real>(g: &mut [T; Q], wp: T, wm: T, rho0: T, force: [
         (j[1] + half * force[1]) / rho,
         (j[2] + half * force[2]) / rho,
     ];
+    let uu = u[0] * u[0] + u[1] * u[1] + u[2] * u[2];
     let uf = u[0] * force[0] + u[1] * force[1] + u[2] * force[2];
     let fp = T::one() - half * wp;
     let fm = T::one() - half * wm;
 
-    let e0 = equilibrium(0, drho, rho, u);
-    g[0] = g[0] - wp * (g[0] - e0) + fp * T::of(W[0]) * (T::of(-3.0) * uf);
+    // Without a body force the source terms are zeros, and are left out: adding them would change
+    // no value but the sign of a zero.
+    let forced = is_forced(force);
+    let w0 = T::of(W[0]);
+    g[0] = g[0] - wp * (g[0] - w0 * (drho + rho * (T::of(-1.5) * uu)));
+    if forced {
+        g[0] = g[0] + fp * w0 * (T::of(-3.0) * uf);
+    }
 
     let mut i = 1;
     while i < Q {
         let o = OPPOSITE[i];
-        let ei = equilibrium(i, drho, rho, u);
-        let eo = equilibrium(o, drho, rho, u);
-        let gp = half * (g[i] + g[o]);
-        let gm = half * (g[i] - g[o]);
-        let ep = half * (ei + eo);
-        let em = half * (ei - eo);
         let w = T::of(W[i]);
         let cu = dot_c(i, u);
         let cf = dot_c(i, force);
-        let s_even = w * (T::of(-3.0) * uf + T::of(9.0) * cu * cf);
-        let s_odd = w * T::of(3.0) * cf;
-        let even = -wp * (gp - ep) + fp * s_even;
-        let odd = -wm * (gm - em) + fm * s_odd;
+        let gp = half * (g[i] + g[o]);
+        let gm = half * (g[i] - g[o]);
+        // The even and odd parts of the pair's equilibria, formed directly: e_i and e_o differ
+        // only in the sign of c_i . u.
+        let ep = w * (drho + rho * (T::of(4.5) * cu * cu - T::of(1.5) * uu));
+        let em = w * rho * T::of(3.0) * cu;
+        let mut even = -wp * (gp - ep);
+        let mut odd = -wm * (gm - em);
+        if forced {
+            even = even + fp * w * (T::of(-3.0) * uf + T::of(9.0) * cu * cf);
+            odd = odd + fm * w * T::of(3.0) * cf;
+        }
         g[i] = g[i] + even + odd;
         g[o] = g[o] + even - odd;
         i += 2;
@@ -195,13 +240,7 @@ pub fn collide_ladd<T: Real>(g: &mut [T; Q], ls: T, lb: T, rho0: T, force: [T; 3
     let post_tr = post[0] + post[1] + post[2];
     let js = [j[0] + force[0], j[1] + force[1], j[2] + force[2]];
     for i in 0..Q {
-        let c = C[i];
-        let cf = |a: usize| T::of(c[a] as f64);
-        let pcc = post[0] * cf(0) * cf(0)
-            + post[1] * cf(1) * cf(1)
-            + post[2] * cf(2) * cf(2)
-            + T::of(2.0)
-                * (post[3] * cf(0) * cf(1) + post[4] * cf(0) * cf(2) + post[5] * cf(1) * cf(2));
+        let pcc = cc_dot(i, post);
         let cj = dot_c(i, js);
         g[i] = T::of(W[i]) * (drho + T::of(3.0) * cj + T::of(4.5) * pcc - T::of(1.5) * post_tr);
     }

@@ -20,17 +20,6 @@ pub(crate) type Lanes<T, const L: usize> = [T; L];
 /// the width `L`.
 pub(crate) type Chunk<T, const L: usize> = [Lanes<T, L>; Q];
 
-/// Runs `$body` once per listed direction with `$i` bound to it, so that every index into the
-/// lattice constants is a literal the compiler folds.
-macro_rules! each {
-    ($i:ident in [$($n:literal),*] $body:block) => {
-        $( { let $i: usize = $n; $body } )*
-    };
-    ($i:ident $body:block) => {
-        each!($i in [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18] $body)
-    };
-}
-
 /// The array of `f(l)` over the lanes.
 #[inline(always)]
 fn lanes<T: Real, const L: usize>(f: impl Fn(usize) -> T) -> Lanes<T, L> {
@@ -74,20 +63,6 @@ fn dot_c_uniform<T: Real>(i: usize, v: [T; 3]) -> T {
     super::collide::dot_c(i, v)
 }
 
-/// Twin of `collide::equilibrium` for one lane.
-#[inline(always)]
-fn equilibrium<T: Real, const L: usize>(
-    i: usize,
-    drho: T,
-    rho: T,
-    u: &[Lanes<T, L>; 3],
-    l: usize,
-) -> T {
-    let cu = dot_c(i, u, l);
-    let uu = u[0][l] * u[0][l] + u[1][l] * u[1][l] + u[2][l] * u[2][l];
-    T::of(W[i]) * (drho + rho * (T::of(3.0) * cu + T::of(4.5) * cu * cu - T::of(1.5) * uu))
-}
-
 /// The Guo half-force velocity u = (j + F/2) / rho of every lane.
 #[inline(always)]
 fn velocity<T: Real, const L: usize>(
@@ -103,9 +78,10 @@ fn velocity<T: Real, const L: usize>(
     ]
 }
 
-/// Twin of `collide::collide_two_rate` (BGK / TRT with the Guo force).
+/// Twin of `collide::collide_two_rate` (BGK / TRT with the Guo force); `FORCED` false is its
+/// branch for a zero force, which leaves the source terms out.
 #[inline(always)]
-fn collide_two_rate<T: Real, const L: usize>(
+fn collide_two_rate<T: Real, const L: usize, const FORCED: bool>(
     g: &mut Chunk<T, L>,
     wp: T,
     wm: T,
@@ -116,13 +92,19 @@ fn collide_two_rate<T: Real, const L: usize>(
     let (drho, j) = moments(g);
     let rho = lanes::<T, L>(|l| rho0 + drho[l]);
     let u = velocity(&j, &rho, force);
+    let uu = lanes::<T, L>(|l| u[0][l] * u[0][l] + u[1][l] * u[1][l] + u[2][l] * u[2][l]);
     let uf = lanes::<T, L>(|l| u[0][l] * force[0] + u[1][l] * force[1] + u[2][l] * force[2]);
     let fp = T::one() - half * wp;
     let fm = T::one() - half * wm;
 
+    let w0 = T::of(W[0]);
     for l in 0..L {
-        let e0 = equilibrium(0, drho[l], rho[l], &u, l);
-        g[0][l] = g[0][l] - wp * (g[0][l] - e0) + fp * T::of(W[0]) * (T::of(-3.0) * uf[l]);
+        let relaxed = g[0][l] - wp * (g[0][l] - w0 * (drho[l] + rho[l] * (T::of(-1.5) * uu[l])));
+        g[0][l] = if FORCED {
+            relaxed + fp * w0 * (T::of(-3.0) * uf[l])
+        } else {
+            relaxed
+        };
     }
 
     each!(i in [1, 3, 5, 7, 9, 11, 13, 15, 17] {
@@ -130,17 +112,17 @@ fn collide_two_rate<T: Real, const L: usize>(
         let w = T::of(W[i]);
         let cf = dot_c_uniform(i, force);
         for l in 0..L {
-            let ei = equilibrium(i, drho[l], rho[l], &u, l);
-            let eo = equilibrium(o, drho[l], rho[l], &u, l);
+            let cu = dot_c(i, &u, l);
             let gp = half * (g[i][l] + g[o][l]);
             let gm = half * (g[i][l] - g[o][l]);
-            let ep = half * (ei + eo);
-            let em = half * (ei - eo);
-            let cu = dot_c(i, &u, l);
-            let s_even = w * (T::of(-3.0) * uf[l] + T::of(9.0) * cu * cf);
-            let s_odd = w * T::of(3.0) * cf;
-            let even = -wp * (gp - ep) + fp * s_even;
-            let odd = -wm * (gm - em) + fm * s_odd;
+            let ep = w * (drho[l] + rho[l] * (T::of(4.5) * cu * cu - T::of(1.5) * uu[l]));
+            let em = w * rho[l] * T::of(3.0) * cu;
+            let mut even = -wp * (gp - ep);
+            let mut odd = -wm * (gm - em);
+            if FORCED {
+                even = even + fp * w * (T::of(-3.0) * uf[l] + T::of(9.0) * cu * cf);
+                odd = odd + fm * w * T::of(3.0) * cf;
+            }
             g[i][l] = g[i][l] + even + odd;
             g[o][l] = g[o][l] + even - odd;
         }
@@ -237,17 +219,9 @@ fn collide_ladd<T: Real, const L: usize>(
         lanes::<T, L>(|l| j[2][l] + force[2]),
     ];
     each!(i {
-        let c = C[i];
-        let cf = |a: usize| T::of(c[a] as f64);
         let w = T::of(W[i]);
         for l in 0..L {
-            let pcc = post[0][l] * cf(0) * cf(0)
-                + post[1][l] * cf(1) * cf(1)
-                + post[2][l] * cf(2) * cf(2)
-                + two
-                    * (post[3][l] * cf(0) * cf(1)
-                        + post[4][l] * cf(0) * cf(2)
-                        + post[5][l] * cf(1) * cf(2));
+            let pcc = super::collide::cc_dot(i, [0, 1, 2, 3, 4, 5].map(|k| post[k][l]));
             let cj = dot_c(i, &js, l);
             g[i][l] = w * (drho[l] + T::of(3.0) * cj + T::of(4.5) * pcc - T::of(1.5) * post_tr[l]);
         }
@@ -403,7 +377,12 @@ pub(crate) struct TwoRate<T> {
 impl<T: Real> ChunkCollision<T> for TwoRate<T> {
     #[inline(always)]
     fn apply<const L: usize>(&self, g: &mut Chunk<T, L>, _cell0: usize) {
-        collide_two_rate(g, self.omega_plus, self.omega_minus, self.rho0, self.force);
+        let (wp, wm, rho0, force) = (self.omega_plus, self.omega_minus, self.rho0, self.force);
+        if super::collide::is_forced(force) {
+            collide_two_rate::<T, L, true>(g, wp, wm, rho0, force);
+        } else {
+            collide_two_rate::<T, L, false>(g, wp, wm, rho0, force);
+        }
     }
 }
 

@@ -6,6 +6,18 @@
 //! where speed shaped the code is the chunked `stream_collide` with its lane-wise operators
 //! (`collide_lanes`), held to the scalar operators of `collide` to the bit by a test.
 
+/// Runs `$body` once per listed direction with `$i` bound to it, so that every index into the
+/// lattice constants is a literal the compiler folds (for the chunked kernel: `collide_lanes` and
+/// `stream_collide`; defined before their modules so that both see it).
+macro_rules! each {
+    ($i:ident in [$($n:literal),*] $body:block) => {
+        $( { let $i: usize = $n; $body } )*
+    };
+    ($i:ident $body:block) => {
+        each!($i in [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18] $body)
+    };
+}
+
 pub mod aligned;
 pub mod bounce_back_links;
 pub mod collide;
