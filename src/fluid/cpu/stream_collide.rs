@@ -18,8 +18,8 @@
 use super::collide::Relaxation;
 use super::collide_lanes::{Chunk, ChunkCollision, Ladd, Mrt, TwoRate};
 use super::{Real, SharedMut};
-use crate::fluid::Grid;
 use crate::fluid::fluctuations::{NoiseModes, add_noise_lanes};
+use crate::fluid::{Grid, wrap};
 use crate::lattice::{C, Q};
 use rayon::prelude::*;
 
@@ -407,20 +407,30 @@ fn stream_collide_row<T: Real, K: ChunkCollision<T>, const L: usize>(
     let n = grid.cells();
     let y = row % ny;
     let z = row / ny;
-    // Start of the source row of each direction, wrapped periodically in y and z.
+    // Start of the source row of each direction, wrapped periodically in y and z (`wrap` compares
+    // where a remainder would divide: two divisions per direction and row were 7 % of a 96^3 step).
     let mut src_row = [0usize; Q];
-    for i in 0..Q {
-        let sy = (y as i64 - C[i][1] as i64).rem_euclid(ny as i64) as usize;
-        let sz = (z as i64 - C[i][2] as i64).rem_euclid(nz as i64) as usize;
+    each!(i {
+        let sy = wrap(y as i64 - C[i][1] as i64, ny);
+        let sz = wrap(z as i64 - C[i][2] as i64, nz);
         src_row[i] = i * n + nx * (sy + ny * sz);
-    }
+    });
     let base = nx * row;
     let dst_ptr = out.get() as *const T;
     let mut g: Chunk<T, L> = [[T::zero(); L]; Q];
+    // A row without solid cells, as most are, takes the interior chunks' path below.
+    let fluid_row = !any_set(&solid[base..base + nx]);
     let mut x0 = 0;
     while x0 < nx {
         let len = L.min(nx - x0);
         let cell0 = base + x0;
+        if fluid_row && x0 > 0 && x0 + L < nx {
+            // SAFETY: the chunk lies inside its row, whose cells are all fluid and which only this
+            // task writes; the other conditions are those of `stream_collide_row` itself.
+            unsafe { interior_chunk(&mut g, src, &src_row, out, op, n, x0, cell0, streaming) };
+            x0 += L;
+            continue;
+        }
         let mask = &solid[cell0..cell0 + len];
         if !mask.iter().all(|s| *s) {
             prefetch::<T, L>(
@@ -442,6 +452,112 @@ fn stream_collide_row<T: Real, K: ChunkCollision<T>, const L: usize>(
     }
 }
 
+/// Streams and collides one chunk of `L` fluid cells away from both ends of its row (x0 > 0 and
+/// x0 + L < nx): no direction wraps, so each is one copy, and every cell is stored. The steps are
+/// those of the general path in `stream_collide_row` (prefetch, gather, collide, store), written
+/// out per direction with its c_x a constant and without bounds checks, which took more than a
+/// third of the instructions of a step (callgrind, 96^3 f32 BGK on AVX2: 50 of 125 a cell update
+/// were scalar index, test and branch instructions).
+///
+/// # Safety
+/// `src` holds `Q * n` values and `src_row` the starts of the chunk's source rows as
+/// `stream_collide_row` computes them; `out` points to a lattice of `Q * n` values whose cells
+/// `cell0 .. cell0 + L` no other thread touches meanwhile; `0 < x0` and `x0 + L < nx`; with
+/// `streaming`, the lattice meets the alignment that `streaming_stores` checked.
+#[expect(
+    clippy::too_many_arguments,
+    reason = "the chunk, its lattices and where it lies; one call site, inlined"
+)]
+#[inline(always)]
+unsafe fn interior_chunk<T: Real, K: ChunkCollision<T>, const L: usize>(
+    g: &mut Chunk<T, L>,
+    src: &[T],
+    src_row: &[usize; Q],
+    out: SharedMut<T>,
+    op: &K,
+    n: usize,
+    x0: usize,
+    cell0: usize,
+    streaming: bool,
+) {
+    let s = src.as_ptr();
+    let d = out.get();
+    #[cfg(target_arch = "x86_64")]
+    let line = (64 / std::mem::size_of::<T>()).max(1);
+    each!(i {
+        // The source of cell x0 in direction i is x0 - c_x of its source row; with 0 < x0 and
+        // x0 + L < nx the chunk's L sources lie inside that row, so inside `src`.
+        let from = (src_row[i] + x0).wrapping_add_signed(-(C[i][0] as isize));
+        #[cfg(target_arch = "x86_64")]
+        {
+            use std::arch::x86_64::{_MM_HINT_T0, _MM_HINT_T1, _mm_prefetch};
+            // As `prefetch` asks: every line of the chunk `PREFETCH_AHEAD` cells on.
+            let ahead = s.wrapping_add(from + PREFETCH_AHEAD);
+            let dst_ahead = d.wrapping_add(i * n + cell0 + PREFETCH_AHEAD) as *const T;
+            // SAFETY: prefetch never faults and reads nothing into the program.
+            unsafe {
+                let mut l = 0;
+                while l < L {
+                    _mm_prefetch::<_MM_HINT_T1>(ahead.wrapping_add(l) as *const i8);
+                    if !streaming {
+                        _mm_prefetch::<_MM_HINT_T0>(dst_ahead.wrapping_add(l) as *const i8);
+                    }
+                    l += line;
+                }
+                _mm_prefetch::<_MM_HINT_T1>(ahead.wrapping_add(L - 1) as *const i8);
+                if !streaming {
+                    _mm_prefetch::<_MM_HINT_T0>(dst_ahead.wrapping_add(L - 1) as *const i8);
+                }
+            }
+        }
+        // SAFETY: `from .. from + L` lies in `src`, as said above.
+        unsafe { std::ptr::copy_nonoverlapping(s.add(from), g[i].as_mut_ptr(), L) };
+    });
+    op.apply(g, cell0);
+    each!(i {
+        // SAFETY: per the contract, i * n + cell0 + L <= Q * n, the cells are this task's, and
+        // with `streaming` the run starts on a cache line.
+        unsafe { store_run(&g[i], d.add(i * n + cell0), streaming) };
+    });
+}
+
+/// Writes one direction's run of `L` values of a chunk to `to`: with `streaming` as one whole
+/// cache line by non-temporal stores, otherwise by ordinary ones.
+///
+/// # Safety
+/// `to .. to + L` is writable and no other thread touches it meanwhile; with `streaming`, `L`
+/// values of `T` are 64 bytes and `to` lies on a 64-byte boundary.
+#[inline(always)]
+unsafe fn store_run<T: Real, const L: usize>(from: &[T; L], to: *mut T, streaming: bool) {
+    #[cfg(target_arch = "x86_64")]
+    if streaming {
+        use std::arch::x86_64::{__m128i, _mm_loadu_si128, _mm_stream_si128};
+        let from = from.as_ptr() as *const __m128i;
+        // SAFETY: per the contract the destination is one aligned 64-byte line; the run is read
+        // as four unaligned 16-byte pieces.
+        unsafe {
+            let to = to as *mut __m128i;
+            for k in 0..4 {
+                _mm_stream_si128(to.add(k), _mm_loadu_si128(from.add(k)));
+            }
+        }
+        return;
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = streaming;
+    // SAFETY: per the contract.
+    unsafe { std::ptr::copy_nonoverlapping(from.as_ptr(), to, L) };
+}
+
+/// Whether any flag is set, as one OR over the flags' bytes, which vectorises (`contains` on a
+/// `bool` slice tested them one by one: 6 instructions a cell of a 96^3 step).
+#[inline(always)]
+fn any_set(flags: &[bool]) -> bool {
+    // SAFETY: a bool is one byte holding 0 or 1, so the flags read as bytes are valid u8s.
+    let bytes = unsafe { std::slice::from_raw_parts(flags.as_ptr() as *const u8, flags.len()) };
+    bytes.iter().fold(0u8, |acc, b| acc | b) != 0
+}
+
 /// Fills the chunk of cells x0 .. x0 + len with their streamed-in populations g_i(x - c_i), and
 /// the lanes past `len` with zeros (they are computed but never stored).
 #[inline(always)]
@@ -453,7 +569,7 @@ fn gather<T: Real, const L: usize>(
     x0: usize,
     len: usize,
 ) {
-    for i in 0..Q {
+    each!(i {
         let cx = C[i][0];
         let row = src_row[i];
         // Only the first cell of a row (pulling from x = -1) and the last (from x = nx) wrap.
@@ -482,7 +598,7 @@ fn gather<T: Real, const L: usize>(
             }
             g[i][len..].fill(T::zero());
         }
-    }
+    });
 }
 
 /// How far ahead of the chunk being gathered the next sources are prefetched, in cells.
@@ -509,7 +625,7 @@ fn prefetch<T, const L: usize>(
         use std::arch::x86_64::{_MM_HINT_T0, _MM_HINT_T1, _mm_prefetch};
         let last = L - 1;
         let line = (64 / std::mem::size_of::<T>()).max(1);
-        for i in 0..Q {
+        each!(i {
             // Wrapping arithmetic: a prefetch past the end of the lattice is harmless, a pointer
             // formed by `add` past it would not be.
             let s = src.as_ptr().wrapping_add(src_row[i] + x0 + PREFETCH_AHEAD);
@@ -543,7 +659,7 @@ fn prefetch<T, const L: usize>(
                     _mm_prefetch::<_MM_HINT_T1>(w as *const i8);
                 }
             }
-        }
+        });
     }
     #[cfg(not(target_arch = "x86_64"))]
     let _ = (src, dst, src_row, n, nx, x0, cell0);
@@ -567,29 +683,12 @@ unsafe fn store<T: Real, const L: usize>(
 ) {
     let p = out.get();
     let full = mask.len() == L && !mask.iter().any(|s| *s);
-    #[cfg(target_arch = "x86_64")]
-    if full && streaming {
-        use std::arch::x86_64::{__m128i, _mm_loadu_si128, _mm_stream_si128};
-        for i in 0..Q {
-            let from = g[i].as_ptr() as *const __m128i;
-            // SAFETY: per the contract the destination is one aligned 64-byte line of this
-            // chunk's range; the chunk row is 64 bytes, read as four unaligned 16-byte pieces.
-            unsafe {
-                let to = p.add(i * n + cell0) as *mut __m128i;
-                for k in 0..4 {
-                    _mm_stream_si128(to.add(k), _mm_loadu_si128(from.add(k)));
-                }
-            }
-        }
-        return;
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    let _ = streaming;
     if full {
-        for i in 0..Q {
-            // SAFETY: per the contract, i * n + cell0 + L <= Q * n and the range is ours.
-            unsafe { std::ptr::copy_nonoverlapping(g[i].as_ptr(), p.add(i * n + cell0), L) };
-        }
+        each!(i {
+            // SAFETY: per the contract, i * n + cell0 + L <= Q * n, the range is ours, and with
+            // `streaming` it starts on a cache line.
+            unsafe { store_run(&g[i], p.add(i * n + cell0), streaming) };
+        });
     } else {
         for (l, s) in mask.iter().enumerate() {
             if !s {
