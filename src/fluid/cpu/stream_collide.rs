@@ -8,7 +8,8 @@
 //! for consecutive cells are consecutive in the structure-of-arrays lattice, so each chunk is
 //! gathered with 19 contiguous copies (only the two cells at the row ends need the periodic wrap),
 //! collided by `collide_lanes.rs` in loops over lanes that the compiler vectorises, and stored
-//! with the solid mask (solid cells are computed with their chunk and not stored). The next
+//! with the solid mask (solid cells are computed with their chunk and not stored); a chunk away
+//! from both row ends in a row without solid cells skips the wrap and mask tests. The next
 //! chunks' lines are prefetched, and the row loop is compiled for AVX2 and AVX-512 besides the
 //! build's baseline and picked at run time. Each lane performs exactly the scalar operations of
 //! `collide::collide`, so the result is bit for bit that of the per-cell formulation, which
