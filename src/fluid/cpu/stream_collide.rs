@@ -570,7 +570,7 @@ fn gather<T: Real, const L: usize>(
     x0: usize,
     len: usize,
 ) {
-    each!(i {
+    for i in 0..Q {
         let cx = C[i][0];
         let row = src_row[i];
         // Only the first cell of a row (pulling from x = -1) and the last (from x = nx) wrap.
@@ -599,7 +599,7 @@ fn gather<T: Real, const L: usize>(
             }
             g[i][len..].fill(T::zero());
         }
-    });
+    }
 }
 
 /// How far ahead of the chunk being gathered the next sources are prefetched, in cells.
@@ -626,7 +626,7 @@ fn prefetch<T, const L: usize>(
         use std::arch::x86_64::{_MM_HINT_T0, _MM_HINT_T1, _mm_prefetch};
         let last = L - 1;
         let line = (64 / std::mem::size_of::<T>()).max(1);
-        each!(i {
+        for i in 0..Q {
             // Wrapping arithmetic: a prefetch past the end of the lattice is harmless, a pointer
             // formed by `add` past it would not be.
             let s = src.as_ptr().wrapping_add(src_row[i] + x0 + PREFETCH_AHEAD);
@@ -660,7 +660,7 @@ fn prefetch<T, const L: usize>(
                     _mm_prefetch::<_MM_HINT_T1>(w as *const i8);
                 }
             }
-        });
+        }
     }
     #[cfg(not(target_arch = "x86_64"))]
     let _ = (src, dst, src_row, n, nx, x0, cell0);

@@ -964,13 +964,7 @@ impl FluidSolver for GpuFluid {
                 solid.iter().map(move |s| if *s { 0.0 } else { g })
             });
             let bytes = stored_bytes(self.layout.storage, values);
-            self.gpu
-                .queue
-                .write_buffer(&self.lattices[self.current][b], 0, &bytes);
-            // Each write is staged until the next submission: wait, so that the staging memory
-            // does not grow to the whole lattice.
-            self.gpu.queue.submit([]);
-            self.gpu.wait()?;
+            self.upload_lattice_buffer(b, &bytes)?;
         }
         Ok(())
     }
@@ -1026,13 +1020,19 @@ impl GpuFluid {
             let r = self.layout.directions_in(b);
             let values = g[r.start * n..r.end * n].iter().map(|&v| v.into());
             let bytes = stored_bytes(self.layout.storage, values);
-            self.gpu
-                .queue
-                .write_buffer(&self.lattices[self.current][b], 0, &bytes);
-            // As in `set_uniform_flow`: one buffer's staging at a time, not the whole lattice's.
-            self.gpu.queue.submit([]);
-            self.gpu.wait()?;
+            self.upload_lattice_buffer(b, &bytes)?;
         }
         Ok(())
+    }
+
+    /// Writes `bytes` into buffer `b` of the current lattice and waits for it: each write is
+    /// staged until the next submission, so waiting keeps the staging memory to one buffer's
+    /// bytes instead of the whole lattice's.
+    fn upload_lattice_buffer(&self, b: usize, bytes: &[u8]) -> Result<(), FluidError> {
+        self.gpu
+            .queue
+            .write_buffer(&self.lattices[self.current][b], 0, bytes);
+        self.gpu.queue.submit([]);
+        self.gpu.wait()
     }
 }
