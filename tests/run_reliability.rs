@@ -61,13 +61,16 @@ backend = "cpu"
 every = 10
 "#;
 
-/// One fluid step that takes seconds: a 82,000-node shell at the 1000-substep limit.
+/// One fluid step that takes seconds: a shell of 81,924 nodes (radius 40, edges of 0.69 cells) at
+/// the 1000-substep limit, about 7 s a step on 2 cores.
 const SLOW_STEP: &str = r#"
 [domain]
-size = [24, 28, 24]
+size = [84, 84, 84]
+[fluid]
+precision = "f32"
 [[particle]]
-center = [12.0, 14.0, 12.0]
-radius = 6.0
+center = [42.0, 42.0, 42.0]
+radius = 40.0
 subdivisions = 6
 [solid]
 substeps = 1000

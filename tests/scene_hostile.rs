@@ -115,6 +115,12 @@ const CASES: &[(&str, &str, &str)] = &[
         "node_spacing = 1e-300",
         "`cilia.",
     ),
+    // 40 nodes to the cell: each step's solid took a second.
+    (
+        "node_spacing = 1.3333333",
+        "node_spacing = 0.1",
+        "`cilia.node_spacing`",
+    ),
     ("steps = 100", "steps = 9223372036854775807", "`run.steps`"),
     ("steps = 100", "periods = 1e300", "`run.periods`"),
     ("steps = 100", "periods = nan", "`run.periods`"),
@@ -423,6 +429,12 @@ const CASES: &[(&str, &str, &str)] = &[
     (
         "subdivisions = 2",
         "subdivisions = 7",
+        "`particle[0].subdivisions`",
+    ),
+    // Edges of 0.07 cells at radius 4: the solid took a third of a second a step.
+    (
+        "subdivisions = 2",
+        "subdivisions = 6",
         "`particle[0].subdivisions`",
     ),
     (

@@ -10,7 +10,7 @@
 //! dropped: the run builds its own bodies.
 
 use super::cilia::{plan_actuation, plan_cilia};
-use super::limits::{Bound, Check, MAX_COORDINATE, MemoryEstimate};
+use super::limits::{Bound, Check, MAX_COORDINATE, MIN_BODY_SPACING, MemoryEstimate};
 use super::{SceneError, SceneSource};
 use crate::solid::verlet::MAX_SUBSTEPS;
 use crate::solid::{
@@ -70,6 +70,22 @@ impl BodiesPlan {
 
 /// Smallest particle radius: a shell smaller than a lattice cell cannot be resolved by the fluid.
 pub const MIN_PARTICLE_RADIUS: f64 = 1.0;
+
+/// Mean edge of the geodesic sphere of radius 1 at each subdivision level 0 to 6, as built by
+/// `solid::shell::geodesic_sphere` (the tests measure it again): the icosahedron's 1.051, then
+/// towards 1.209 / 2^s as the projection onto the sphere stretches the halved edges.
+const UNIT_MEAN_EDGE: [f64; 7] = [
+    1.051_462, 0.582_284, 0.299_332, 0.150_730, 0.075_499, 0.037_766, 0.018_885,
+];
+
+/// The finest subdivision level whose mean edge at `radius` is at least [`MIN_BODY_SPACING`]
+/// cells (between 0 and 6).
+pub fn finest_subdivisions(radius: f64) -> u32 {
+    (0..=6u32)
+        .rev()
+        .find(|&s| UNIT_MEAN_EDGE[s as usize] * radius >= MIN_BODY_SPACING)
+        .unwrap_or(0)
+}
 
 /// Nodes and springs of a shell of `subdivisions`: two spheres of n = 10 4^s + 2 nodes, each of
 /// whose 3n - 6 edges carries two surface springs and two diagonals, plus n normal springs.
@@ -136,6 +152,19 @@ fn plan_particle(
             key("subdivisions"),
             spec.subdivisions,
             "at most 6 (40962 nodes a sphere)",
+        ));
+    }
+    let finest = finest_subdivisions(radius);
+    if spec.subdivisions > finest {
+        return Err(check.invalid(
+            key("subdivisions"),
+            spec.subdivisions,
+            format!(
+                "at most {finest} at radius {radius}: the mean edge would be {:.3} cells, below the \
+                 {MIN_BODY_SPACING} cells a body's springs may be (the fluid resolves nothing finer, \
+                 and the solid's substeps grow as the edges shrink)",
+                UNIT_MEAN_EDGE[spec.subdivisions as usize] * radius
+            ),
         ));
     }
     let center = check.position(&key("center"), p.center)?;
@@ -474,5 +503,45 @@ mod tests {
                 )
             );
         }
+    }
+
+    #[test]
+    fn the_mean_edges_the_bound_uses_are_those_of_the_built_spheres() {
+        for (level, &table) in UNIT_MEAN_EDGE.iter().enumerate() {
+            let (unit, triangles) = crate::solid::shell::geodesic_sphere(level as u32);
+            // Every edge borders two triangles, so the mean over the triangles' sides is the
+            // mean over the edges.
+            let sides: Vec<f64> = triangles
+                .iter()
+                .flat_map(|t| {
+                    (0..3).map(|k| (unit[t[k] as usize] - unit[t[(k + 1) % 3] as usize]).length())
+                })
+                .collect();
+            let mean = sides.iter().sum::<f64>() / sides.len() as f64;
+            // The table keeps 6 decimals.
+            assert!(
+                (mean - table).abs() < 1e-6,
+                "level {level}: mean edge {mean}, table {table}"
+            );
+        }
+    }
+
+    #[test]
+    fn the_default_level_is_never_finer_than_the_finest_allowed() {
+        let mut r = MIN_PARTICLE_RADIUS;
+        while r < 1e4 {
+            let default = crate::solid::shell::subdivisions_for_radius(r);
+            assert!(
+                default <= finest_subdivisions(r),
+                "R = {r}: default {default}, finest {}",
+                finest_subdivisions(r)
+            );
+            r *= 1.01;
+        }
+        // The thesis's R = 10 at 3 (edges of 1.4) and the accuracy study's R = 4 at 3 (0.55)
+        // are allowed; R = 4 at 4 (0.28) is not.
+        assert_eq!(finest_subdivisions(10.0), 4);
+        assert_eq!(finest_subdivisions(4.0), 3);
+        assert_eq!(finest_subdivisions(1.0), 1);
     }
 }

@@ -3,7 +3,9 @@
 //! [`super::bodies`], which builds the probes and counts the memory of all bodies.
 
 use super::SceneError;
-use super::limits::{Bound, Check, MAX_ANGULAR_FREQUENCY, MAX_BODY_NODES, MAX_COORDINATE};
+use super::limits::{
+    Bound, Check, MAX_ANGULAR_FREQUENCY, MAX_BODY_NODES, MAX_COORDINATE, MIN_BODY_SPACING,
+};
 use crate::solid::{CiliumSpec, SquarePattern, TipActuation};
 use crate::units::BeamProperties;
 use glam::DVec3;
@@ -61,10 +63,15 @@ pub(super) fn plan_cilia(
     let spec = CiliumSpec {
         length: length("cilia.length", c.length.unwrap_or(d.length), "length")?,
         width: length("cilia.width", c.width.unwrap_or(d.width), "width")?,
-        node_spacing: length(
+        node_spacing: check.number(
             "cilia.node_spacing",
             c.node_spacing.unwrap_or(d.node_spacing),
-            "node spacing",
+            Bound::Closed(MIN_BODY_SPACING),
+            Bound::Closed(MAX_COORDINATE),
+            &format!(
+                "a finite node spacing of at least {MIN_BODY_SPACING} cells: the fluid resolves \
+                 nothing finer, and the solid's substeps grow as the spacing shrinks"
+            ),
         )?,
         youngs_modulus: positive(
             "cilia.youngs_modulus",

@@ -38,6 +38,16 @@ pub const MAX_ANGULAR_FREQUENCY: f64 = std::f64::consts::PI;
 /// than the fluid of any box that fits in memory with it.
 pub const MAX_BODY_NODES: u64 = 1 << 24;
 
+/// Shortest spring a body may be built of, in lattice cells: a cilium's node spacing and a
+/// shell's mean edge. The fluid sees a surface only where a lattice link crosses it, one cell
+/// apart, so nodes closer than half a cell add no resolution, while the solid's cost grows as the
+/// number of nodes times the Verlet substeps, which grow as the spacing falls (the nodes' masses
+/// shrink with the square of the spacing and their springs' stiffness only with the spacing). A
+/// shell of radius 4 at 6 subdivisions (edges of 0.07 cells) took 325 ms a step in its solid,
+/// a cilium at a spacing of 0.1 took 956 ms, against 0.2 and 1.6 ms at 1.4 and 0.5 cells; the
+/// thesis's bodies are at 1.33 and 1.4.
+pub const MIN_BODY_SPACING: f64 = 0.5;
+
 /// Bytes a run holds per lattice cell besides the two population lattices: the solid flag, the
 /// f64 density and velocity read back for diagnostics, and their reordered copy for a snapshot.
 const FIELD_BYTES_PER_CELL: u64 = 1 + 4 * 8 + 4 * 8;

@@ -247,7 +247,7 @@ pub struct CiliaConfig {
     pub length: Option<f64>,
     /// Width b of the square section (default 4).
     pub width: Option<f64>,
-    /// Lattice-spring node spacing (default 4/3).
+    /// Lattice-spring node spacing (default 4/3, at least 0.5 cells).
     pub node_spacing: Option<f64>,
     /// Young's modulus E (default 1).
     pub youngs_modulus: Option<f64>,
@@ -302,7 +302,8 @@ pub struct ParticleConfig {
     /// Density (default 1).
     pub density: Option<f64>,
     /// Icosahedron subdivisions (default: the level whose edges are about 1.4 cells long, 3 at
-    /// R = 10, giving 642 nodes a sphere).
+    /// R = 10, giving 642 nodes a sphere); at most 6, and at most the level whose edges are 0.5
+    /// cells.
     pub subdivisions: Option<u32>,
     /// `"free"` (default), `"fixed"` (held in place) or `"prescribed"` (moved rigidly at `velocity`).
     pub motion: Option<String>,

@@ -73,8 +73,9 @@ pub const COUPLED_SHELL_THICKNESS: f64 = 1.4;
 /// The subdivision level whose mean edge at `radius` is nearest, on a log scale, the thesis's
 /// 1.4 cells (3 at R = 10, 2 at R = 5), between 0 and 6. A shell's thickness defaults to its mean
 /// edge, and a shell much thinner than a lattice cell, or lighter than about rho_0 per unit area
-/// on each of its layers, is not stable in the coupled step (see `crate::coupling`). The mean
-/// edge of a unit geodesic sphere is close to 1.1 / 2^s.
+/// on each of its layers, is not stable in the coupled step (see `crate::coupling`). The level is
+/// chosen with a mean edge of 1.1 / 2^s on the unit sphere; the built spheres' mean edges are
+/// 1.05 at level 0 and 1.16 to 1.21 / 2^s at levels 1 to 6 (`scene::bodies` keeps the table).
 pub fn subdivisions_for_radius(radius: f64) -> u32 {
     let level = (1.1 * radius / 1.4).log2().round();
     if level.is_nan() {

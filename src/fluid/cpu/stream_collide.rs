@@ -483,34 +483,15 @@ unsafe fn interior_chunk<T: Real, K: ChunkCollision<T>, const L: usize>(
 ) {
     let s = src.as_ptr();
     let d = out.get();
-    #[cfg(target_arch = "x86_64")]
-    let line = (64 / std::mem::size_of::<T>()).max(1);
     each!(i {
         // The source of cell x0 in direction i is x0 - c_x of its source row; with 0 < x0 and
         // x0 + L < nx the chunk's L sources lie inside that row, so inside `src`.
         let from = (src_row[i] + x0).wrapping_add_signed(-(C[i][0] as isize));
-        #[cfg(target_arch = "x86_64")]
-        {
-            use std::arch::x86_64::{_MM_HINT_T0, _MM_HINT_T1, _mm_prefetch};
-            // As `prefetch` asks: every line of the chunk `PREFETCH_AHEAD` cells on.
-            let ahead = s.wrapping_add(from + PREFETCH_AHEAD);
-            let dst_ahead = d.wrapping_add(i * n + cell0 + PREFETCH_AHEAD) as *const T;
-            // SAFETY: prefetch never faults and reads nothing into the program.
-            unsafe {
-                let mut l = 0;
-                while l < L {
-                    _mm_prefetch::<_MM_HINT_T1>(ahead.wrapping_add(l) as *const i8);
-                    if !streaming {
-                        _mm_prefetch::<_MM_HINT_T0>(dst_ahead.wrapping_add(l) as *const i8);
-                    }
-                    l += line;
-                }
-                _mm_prefetch::<_MM_HINT_T1>(ahead.wrapping_add(L - 1) as *const i8);
-                if !streaming {
-                    _mm_prefetch::<_MM_HINT_T0>(dst_ahead.wrapping_add(L - 1) as *const i8);
-                }
-            }
-        }
+        // As `prefetch` asks: the lines of the chunk `PREFETCH_AHEAD` cells on.
+        prefetch_lines::<T, L>(
+            s.wrapping_add(from + PREFETCH_AHEAD),
+            (!streaming).then(|| d.wrapping_add(i * n + cell0 + PREFETCH_AHEAD) as *const T),
+        );
         // SAFETY: `from .. from + L` lies in `src`, as said above.
         unsafe { std::ptr::copy_nonoverlapping(s.add(from), g[i].as_mut_ptr(), L) };
     });
@@ -621,49 +602,64 @@ fn prefetch<T, const L: usize>(
     x0: usize,
     cell0: usize,
 ) {
+    for i in 0..Q {
+        // Wrapping arithmetic: a prefetch past the end of the lattice is harmless, a pointer
+        // formed by `add` past it would not be.
+        let s = src.as_ptr().wrapping_add(src_row[i] + x0 + PREFETCH_AHEAD);
+        let d = dst.map(|d| d.wrapping_add(i * n + cell0 + PREFETCH_AHEAD));
+        prefetch_lines::<T, L>(s, d);
+        #[cfg(target_arch = "x86_64")]
+        if x0 == 0 && C[i][0] == 1 {
+            // The wrapped source of the next row's first cell, x = nx - 1 of its source row:
+            // the prefetches running along the rows reach it only after it is read (it was the
+            // hottest load left, 7% of the time, and is gone with this).
+            let w = src.as_ptr().wrapping_add(src_row[i] + 2 * nx - 1);
+            // SAFETY: prefetch never faults and reads nothing into the program.
+            unsafe {
+                std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T1 }>(
+                    w as *const i8,
+                )
+            };
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = nx;
+}
+
+/// Asks for every 64-byte line of one direction's run of `L` values: the sources at `s` into L2,
+/// the destinations at `d`, when given, into L1. A run of f64 not aligned to a line (the sources
+/// with c_x != 0 are one value off) spans three lines, not two, hence the last value's line.
+///
+/// Sources go to L2 only: on grids of 2^k cells per lattice plane the streams lie a multiple of
+/// 4 KiB apart, so the nine directions without a y offset and the 19 destinations compete for one
+/// L1 set of 12 ways; T1 measured a little faster than T0 (64^3, best of 5: f32 BGK 96 -> 102
+/// MLUPS, f64 level). Destinations go to L1, where the stores need them (without their prefetch
+/// f64 drops by a quarter).
+#[inline(always)]
+fn prefetch_lines<T, const L: usize>(s: *const T, d: Option<*const T>) {
     #[cfg(target_arch = "x86_64")]
     {
         use std::arch::x86_64::{_MM_HINT_T0, _MM_HINT_T1, _mm_prefetch};
-        let last = L - 1;
         let line = (64 / std::mem::size_of::<T>()).max(1);
-        for i in 0..Q {
-            // Wrapping arithmetic: a prefetch past the end of the lattice is harmless, a pointer
-            // formed by `add` past it would not be.
-            let s = src.as_ptr().wrapping_add(src_row[i] + x0 + PREFETCH_AHEAD);
-            let d = dst.map(|d| d.wrapping_add(i * n + cell0 + PREFETCH_AHEAD));
-            // Sources go to L2 only: on grids of 2^k cells per lattice plane the streams lie a
-            // multiple of 4 KiB apart, so the nine directions without a y offset and the 19
-            // destinations compete for one L1 set of 12 ways; T1 measured a little faster than
-            // T0 (64^3, best of 5: f32 BGK 96 -> 102 MLUPS, f64 level). Destinations go to L1,
-            // where the stores need them (without their prefetch f64 drops by a quarter).
-            // SAFETY: prefetch never faults and reads nothing into the program.
-            unsafe {
-                // Every 64-byte line the chunk touches: a chunk of f64 not aligned to a line (the
-                // sources with c_x != 0 are one value off) spans three lines, not two.
-                let mut l = 0;
-                while l < L {
-                    _mm_prefetch::<_MM_HINT_T1>(s.wrapping_add(l) as *const i8);
-                    if let Some(d) = d {
-                        _mm_prefetch::<_MM_HINT_T0>(d.wrapping_add(l) as *const i8);
-                    }
-                    l += line;
-                }
-                _mm_prefetch::<_MM_HINT_T1>(s.wrapping_add(last) as *const i8);
+        // SAFETY: prefetch never faults and reads nothing into the program; the addresses are
+        // formed with wrapping arithmetic.
+        unsafe {
+            let mut l = 0;
+            while l < L {
+                _mm_prefetch::<_MM_HINT_T1>(s.wrapping_add(l) as *const i8);
                 if let Some(d) = d {
-                    _mm_prefetch::<_MM_HINT_T0>(d.wrapping_add(last) as *const i8);
+                    _mm_prefetch::<_MM_HINT_T0>(d.wrapping_add(l) as *const i8);
                 }
-                if x0 == 0 && C[i][0] == 1 {
-                    // The wrapped source of the next row's first cell, x = nx - 1 of its source
-                    // row: the prefetches running along the rows reach it only after it is read
-                    // (it was the hottest load left, 7% of the time, and is gone with this).
-                    let w = src.as_ptr().wrapping_add(src_row[i] + 2 * nx - 1);
-                    _mm_prefetch::<_MM_HINT_T1>(w as *const i8);
-                }
+                l += line;
+            }
+            _mm_prefetch::<_MM_HINT_T1>(s.wrapping_add(L - 1) as *const i8);
+            if let Some(d) = d {
+                _mm_prefetch::<_MM_HINT_T0>(d.wrapping_add(L - 1) as *const i8);
             }
         }
     }
     #[cfg(not(target_arch = "x86_64"))]
-    let _ = (src, dst, src_row, n, nx, x0, cell0);
+    let _ = (s, d);
 }
 
 /// Writes the chunk's fluid cells (`mask` false) to the lattice behind `out`; a full chunk of
