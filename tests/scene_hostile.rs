@@ -431,7 +431,7 @@ const CASES: &[(&str, &str, &str)] = &[
         "subdivisions = 7",
         "`particle[0].subdivisions`",
     ),
-    // Edges of 0.07 cells at radius 4: the solid took a third of a second a step.
+    // Edges of 0.08 cells at radius 4: the solid took a third of a second a step.
     (
         "subdivisions = 2",
         "subdivisions = 6",

@@ -43,7 +43,7 @@ pub const MAX_BODY_NODES: u64 = 1 << 24;
 /// apart, so nodes closer than half a cell add no resolution, while the solid's cost grows as the
 /// number of nodes times the Verlet substeps, which grow as the spacing falls (the nodes' masses
 /// shrink with the square of the spacing and their springs' stiffness only with the spacing). A
-/// shell of radius 4 at 6 subdivisions (edges of 0.07 cells) took 325 ms a step in its solid,
+/// shell of radius 4 at 6 subdivisions (edges of 0.08 cells) took 325 ms a step in its solid,
 /// a cilium at a spacing of 0.1 took 956 ms, against 0.2 and 1.6 ms at 1.4 and 0.5 cells; the
 /// thesis's bodies are at 1.33 and 1.4.
 pub const MIN_BODY_SPACING: f64 = 0.5;

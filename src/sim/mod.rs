@@ -24,7 +24,7 @@ mod stage;
 pub use checks::POPULATION_BOUND;
 pub use stage::{Stage, run_stages, step_stages};
 
-use crate::coupling::{Coupling, CouplingError};
+use crate::coupling::{BodySurface, Coupling, CouplingError};
 use crate::fluid::cpu::CpuFluid;
 use crate::fluid::links::build_static_walls;
 use crate::fluid::{Fields, FluidError, FluidSetup, FluidSolver};
@@ -150,6 +150,19 @@ struct CouplingStage {
     /// False until the first fluid step after the bodies were placed (or restored): the cells
     /// covered then are the bodies' own volume, not fluid they took.
     charge_changes: bool,
+    /// The bodies' surfaces handed to the coupling, kept empty between steps for its allocation.
+    surfaces: Vec<BodySurface<'static>>,
+}
+
+/// An empty vector on the allocation of `v`, for surfaces borrowed for another lifetime: `collect`
+/// from a vector's own `into_iter` reuses its buffer where the element layouts agree (the
+/// standard library's in-place collection), and no element is carried over, so a step allocates
+/// no list of surfaces once warm (`tests/step_allocations.rs`).
+fn recycle<'b>(mut v: Vec<BodySurface<'_>>) -> Vec<BodySurface<'b>> {
+    v.clear();
+    v.into_iter()
+        .map(|_| unreachable!("the vector is empty"))
+        .collect()
 }
 
 /// The particles' excess weight given back to the fluid along the periodic axes of g.
@@ -286,6 +299,7 @@ impl Simulation {
                     link_forces: Vec::new(),
                     node_exchange: Vec::new(),
                     charge_changes: false,
+                    surfaces: Vec::new(),
                 })
             }
             _ => None,
@@ -476,7 +490,11 @@ impl Simulation {
                     let (Some(c), Some(solids)) = (&mut self.coupling, &self.solids) else {
                         unreachable!("the coupling stage is built with bodies");
                     };
-                    c.coupling.update(&solids.surfaces())?;
+                    let mut surfaces = recycle(std::mem::take(&mut c.surfaces));
+                    solids.surfaces_into(&mut surfaces);
+                    let updated = c.coupling.update(&surfaces);
+                    c.surfaces = recycle(surfaces);
+                    updated?;
                     let mid = Instant::now();
                     self.times.coupling += mid - start;
                     self.fluid

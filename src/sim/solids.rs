@@ -245,25 +245,23 @@ impl SolidStage {
             .chain(self.particles.iter().map(|p| &p.network))
     }
 
-    /// Every body's closed surface at the current positions, cilia first, then particles: what
-    /// the fluid coupling builds its links on.
-    pub fn surfaces(&self) -> Vec<BodySurface<'_>> {
+    /// Every body's closed surface at the current positions, cilia first, then particles, in
+    /// place of what `out` held: what the fluid coupling builds its links on.
+    pub fn surfaces_into<'a>(&'a self, out: &mut Vec<BodySurface<'a>>) {
         let triangles = self
             .cilia
             .iter()
             .map(|c| &c.fluid_boundary)
             .chain(self.particles.iter().map(|p| &p.fluid_boundary));
-        self.networks()
-            .zip(triangles)
-            .map(|(n, t)| BodySurface {
-                positions: n.positions(),
-                velocities: n.velocities(),
-                triangles: t,
-            })
-            .collect()
+        out.clear();
+        out.extend(self.networks().zip(triangles).map(|(n, t)| BodySurface {
+            positions: n.positions(),
+            velocities: n.velocities(),
+            triangles: t,
+        }));
     }
 
-    /// Names and node counts of the bodies, in the order of [`SolidStage::surfaces`].
+    /// Names and node counts of the bodies, in the order of [`SolidStage::surfaces_into`].
     pub fn body_names(&self) -> Vec<(String, usize)> {
         let cilia = self.cilia.len();
         self.networks()
@@ -280,7 +278,7 @@ impl SolidStage {
     }
 
     /// The fluid's force on every node for the next [`SolidStage::advance`], one buffer per body
-    /// in the order of [`SolidStage::surfaces`]; the coupling writes it after each fluid step.
+    /// in the order of [`SolidStage::surfaces_into`]; the coupling writes it after each fluid step.
     pub fn fluid_forces_mut(&mut self) -> &mut [Vec<DVec3>] {
         &mut self.fluid_forces
     }
