@@ -231,13 +231,20 @@ impl<T: Real, K: ChunkCollision<T>> ChunkCollision<T> for Thermal<T, K> {
 }
 
 /// The widest vector instruction set this CPU has, for the row loop.
+///
+/// Builds with debug assertions (the dev and test profiles) leave the AVX-512 row out and run
+/// AVX2 on such CPUs: the row is generic over the operator, the precision and the noise, so each
+/// instruction set compiles 12 copies of it, and without the AVX-512 ones the crate's dev build
+/// takes 4.6 minutes instead of 8.1 on 2 cores (a test run builds it twice, as the library and as
+/// its unit tests). The source is the same for every set and so are the values (every lane does
+/// its own scalar operations); only the release build's AVX-512 machine code goes untested.
 #[derive(Clone, Copy)]
 enum Isa {
     /// Whatever the build targets (SSE2 on a default x86-64 build).
     Baseline,
     #[cfg(target_arch = "x86_64")]
     Avx2,
-    #[cfg(target_arch = "x86_64")]
+    #[cfg(all(target_arch = "x86_64", not(debug_assertions)))]
     Avx512,
 }
 
@@ -245,6 +252,7 @@ impl Isa {
     fn detect() -> Self {
         #[cfg(target_arch = "x86_64")]
         {
+            #[cfg(not(debug_assertions))]
             if std::arch::is_x86_feature_detected!("avx512f") {
                 return Isa::Avx512;
             }
@@ -296,7 +304,7 @@ fn stream_collide_chunked<T: Real, K: ChunkCollision<T>, const L: usize>(
             Isa::Avx2 => unsafe {
                 stream_collide_row_avx2::<T, K, L>(grid, solid, src, out, op, row, streaming)
             },
-            #[cfg(target_arch = "x86_64")]
+            #[cfg(all(target_arch = "x86_64", not(debug_assertions)))]
             Isa::Avx512 => unsafe {
                 stream_collide_row_avx512::<T, K, L>(grid, solid, src, out, op, row, streaming)
             },
@@ -377,7 +385,7 @@ fn stream_collide_row_avx2<T: Real, K: ChunkCollision<T>, const L: usize>(
 }
 
 /// `stream_collide_row` compiled for AVX-512: a chunk is one register per direction.
-#[cfg(target_arch = "x86_64")]
+#[cfg(all(target_arch = "x86_64", not(debug_assertions)))]
 #[target_feature(enable = "avx512f")]
 fn stream_collide_row_avx512<T: Real, K: ChunkCollision<T>, const L: usize>(
     grid: &Grid,
