@@ -538,8 +538,8 @@ mod tests {
             );
             r *= 1.01;
         }
-        // The thesis's R = 10 at 3 (edges of 1.4) and the accuracy study's R = 4 at 3 (0.55)
-        // are allowed; R = 4 at 4 (0.28) is not.
+        // The thesis's R = 10 at 3 (edges of 1.51) and the accuracy study's R = 4 at 3 (0.60)
+        // are allowed; R = 4 at 4 (0.30) is not.
         assert_eq!(finest_subdivisions(10.0), 4);
         assert_eq!(finest_subdivisions(4.0), 3);
         assert_eq!(finest_subdivisions(1.0), 1);
