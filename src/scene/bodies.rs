@@ -72,8 +72,9 @@ impl BodiesPlan {
 pub const MIN_PARTICLE_RADIUS: f64 = 1.0;
 
 /// Mean edge of the geodesic sphere of radius 1 at each subdivision level 0 to 6, as built by
-/// `solid::shell::geodesic_sphere` (the tests measure it again): the icosahedron's 1.051, then
-/// towards 1.209 / 2^s as the projection onto the sphere stretches the halved edges.
+/// `solid::shell::geodesic_sphere` (a test checks it against `shell::unit_mean_edge`): the
+/// icosahedron's 1.051, then towards 1.209 / 2^s as the projection onto the sphere stretches the
+/// halved edges. A table, so that checking a scene builds no sphere.
 const UNIT_MEAN_EDGE: [f64; 7] = [
     1.051_462, 0.582_284, 0.299_332, 0.150_730, 0.075_499, 0.037_766, 0.018_885,
 ];
@@ -508,16 +509,7 @@ mod tests {
     #[test]
     fn the_mean_edges_the_bound_uses_are_those_of_the_built_spheres() {
         for (level, &table) in UNIT_MEAN_EDGE.iter().enumerate() {
-            let (unit, triangles) = crate::solid::shell::geodesic_sphere(level as u32);
-            // Every edge borders two triangles, so the mean over the triangles' sides is the
-            // mean over the edges.
-            let sides: Vec<f64> = triangles
-                .iter()
-                .flat_map(|t| {
-                    (0..3).map(|k| (unit[t[k] as usize] - unit[t[(k + 1) % 3] as usize]).length())
-                })
-                .collect();
-            let mean = sides.iter().sum::<f64>() / sides.len() as f64;
+            let mean = crate::solid::shell::unit_mean_edge(level as u32);
             // The table keeps 6 decimals.
             assert!(
                 (mean - table).abs() < 1e-6,

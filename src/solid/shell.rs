@@ -220,10 +220,15 @@ fn default_thickness(radius: f64, unit_edge: f64) -> f64 {
 /// default the builder takes. Builds the unit geodesic sphere of the spec's level to measure its
 /// edges (at most 40962 vertices); the spec is not otherwise checked.
 pub fn shell_thickness(spec: &ShellSpec) -> f64 {
-    spec.thickness.unwrap_or_else(|| {
-        let (unit, triangles) = geodesic_sphere(spec.subdivisions.min(6));
-        default_thickness(spec.radius, mean_edge(&unit, &edges_of(&triangles)))
-    })
+    spec.thickness
+        .unwrap_or_else(|| default_thickness(spec.radius, unit_mean_edge(spec.subdivisions)))
+}
+
+/// The mean edge length of the unit geodesic sphere subdivided `levels` times (clamped to the
+/// builder's 6), measured on the sphere the builder makes: at most 40962 vertices.
+pub fn unit_mean_edge(levels: u32) -> f64 {
+    let (unit, triangles) = geodesic_sphere(levels.min(6));
+    mean_edge(&unit, &edges_of(&triangles))
 }
 
 /// The volume of solid between the two spheres of a shell of outer radius `radius` and gap
