@@ -35,6 +35,29 @@ pub const C: [[i32; 3]; Q] = [
     [0, -1, 1],
 ];
 
+/// The products c_a c_b of each direction's components, ordered xx, yy, zz, xy, xz, yz (the
+/// order of a symmetric tensor's six components): a table, so that a kernel reads them as
+/// constants instead of multiplying them per cell.
+pub const CC: [[i32; 6]; Q] = component_products();
+
+const fn component_products() -> [[i32; 6]; Q] {
+    let mut cc = [[0; 6]; Q];
+    let mut i = 0;
+    while i < Q {
+        let c = C[i];
+        cc[i] = [
+            c[0] * c[0],
+            c[1] * c[1],
+            c[2] * c[2],
+            c[0] * c[1],
+            c[0] * c[2],
+            c[1] * c[2],
+        ];
+        i += 1;
+    }
+    cc
+}
+
 /// Rest weights: 1/3 for the rest population, 1/18 along the axes, 1/36 along the face diagonals.
 pub const W: [f64; Q] = [
     1.0 / 3.0,

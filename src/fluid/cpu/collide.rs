@@ -6,7 +6,7 @@
 
 use super::Real;
 pub use crate::fluid::collision::Relaxation;
-use crate::lattice::{C, MOMENTS, MRT_BASIS, MRT_NORMS, MRT_ODD, OPPOSITE, Q, W};
+use crate::lattice::{C, CC, MOMENTS, MRT_BASIS, MRT_NORMS, MRT_ODD, OPPOSITE, Q, W};
 
 /// Density deviation and momentum of a cell.
 #[inline(always)]
@@ -48,17 +48,24 @@ pub(crate) fn is_forced<T: Real>(force: [T; 3]) -> bool {
 #[inline(always)]
 pub(crate) fn dot_c<T: Real>(i: usize, v: [T; 3]) -> T {
     let c = C[i];
-    let mut sum: Option<T> = None;
-    for a in 0..3 {
-        sum = match (c[a], sum) {
-            (0, s) => s,
-            (1, None) => Some(v[a]),
-            (_, None) => Some(-v[a]),
-            (1, Some(s)) => Some(s + v[a]),
-            (_, Some(s)) => Some(s - v[a]),
-        };
-    }
-    sum.unwrap_or_else(T::zero)
+    signed_sum([(c[0], v[0]), (c[1], v[1]), (c[2], v[2])]).unwrap_or_else(T::zero)
+}
+
+/// The sum of the terms `(sign, v)` whose sign is not 0, in order, each adding v for a sign of 1
+/// and subtracting it otherwise; the first term is v or -v itself, and no term gives `None`.
+/// Written out, not looped: with `i` a constant after inlining, the signs are constants even in a
+/// dev build (opt-level 1), which keeps a loop and multiplied the components per lane and cell
+/// (a third of a small coupled scene's time in the tests).
+#[inline(always)]
+fn signed_sum<T: Real>(terms: [(i32, T); 3]) -> Option<T> {
+    let add = |sum: Option<T>, (sign, v): (i32, T)| match (sign, sum) {
+        (0, s) => s,
+        (1, None) => Some(v),
+        (_, None) => Some(-v),
+        (1, Some(s)) => Some(s + v),
+        (_, Some(s)) => Some(s - v),
+    };
+    add(add(add(None, terms[0]), terms[1]), terms[2])
 }
 
 /// c_i c_i : P for a symmetric P ordered xx, yy, zz, xy, xz, yz: the diagonal terms, then twice
@@ -66,22 +73,9 @@ pub(crate) fn dot_c<T: Real>(i: usize, v: [T; 3]) -> T {
 /// order of the full sum, for the reason and with the values of [`dot_c`].
 #[inline(always)]
 pub(crate) fn cc_dot<T: Real>(i: usize, p: [T; 6]) -> T {
-    let c = C[i];
-    let add = |sum: Option<T>, sign: i32, v: T| match (sign, sum) {
-        (0, s) => s,
-        (1, None) => Some(v),
-        (_, None) => Some(-v),
-        (1, Some(s)) => Some(s + v),
-        (_, Some(s)) => Some(s - v),
-    };
-    let mut diagonal = None;
-    for a in 0..3 {
-        diagonal = add(diagonal, c[a] * c[a], p[a]);
-    }
-    let mut off = None;
-    for (k, (a, b)) in [(3, (0, 1)), (4, (0, 2)), (5, (1, 2))] {
-        off = add(off, c[a] * c[b], p[k]);
-    }
+    let s = CC[i];
+    let diagonal = signed_sum([(s[0], p[0]), (s[1], p[1]), (s[2], p[2])]);
+    let off = signed_sum([(s[3], p[3]), (s[4], p[4]), (s[5], p[5])]);
     match (diagonal, off) {
         (Some(d), Some(o)) => d + T::of(2.0) * o,
         (Some(d), None) => d,

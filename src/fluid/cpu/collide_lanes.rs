@@ -11,7 +11,7 @@
 
 use super::Real;
 use super::collide::mrt_equilibrium_moments;
-use crate::lattice::{C, MOMENTS, MRT_BASIS, MRT_NORMS, MRT_ODD, OPPOSITE, Q, W};
+use crate::lattice::{C, CC, MOMENTS, MRT_BASIS, MRT_NORMS, MRT_ODD, OPPOSITE, Q, W};
 
 /// One value per lane.
 pub(crate) type Lanes<T, const L: usize> = [T; L];
@@ -144,15 +144,7 @@ fn collide_ladd<T: Real, const L: usize>(
     // Second moment of the deviations: Pi - rho_0 c_s^2 I. Order xx, yy, zz, xy, xz, yz.
     let mut p = [[T::zero(); L]; 6];
     each!(i in [1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18] {
-        let c = C[i];
-        let cc = [
-            c[0] * c[0],
-            c[1] * c[1],
-            c[2] * c[2],
-            c[0] * c[1],
-            c[0] * c[2],
-            c[1] * c[2],
-        ];
+        let cc = CC[i];
         each!(k in [0, 1, 2, 3, 4, 5] {
             if cc[k] != 0 {
                 // The diagonal terms add v itself (c_a^2 = 1), the off-diagonal ones c_a c_b v.
