@@ -232,17 +232,20 @@ impl<T: Real, K: ChunkCollision<T>> ChunkCollision<T> for Thermal<T, K> {
 
 /// The widest vector instruction set this CPU has, for the row loop.
 ///
-/// Builds with debug assertions (the dev and test profiles) leave the AVX-512 row out and run
-/// AVX2 on such CPUs: the row is generic over the operator, the precision and the noise, so each
-/// instruction set compiles 12 copies of it, and without the AVX-512 ones the crate's dev build
-/// takes 4.6 minutes instead of 8.1 on 2 cores (a test run builds it twice, as the library and as
-/// its unit tests). The source is the same for every set and so are the values (every lane does
-/// its own scalar operations); only the release build's AVX-512 machine code goes untested.
+/// Builds with debug assertions (the dev and test profiles) compile the baseline row only: the
+/// row is generic over the operator, the precision and the noise, so each instruction set
+/// compiles 12 copies of it. Without the AVX-512 copies the crate's dev build took 4.6 minutes
+/// instead of 8.1 on 2 cores, and without the AVX2 ones 3.8 (a test run builds it twice, as the
+/// library and as its unit tests). At the dev profile's opt-level 1 the AVX2 copy ran no faster:
+/// a small coupled test scene took 175 s of steps on the baseline row against 169 on AVX2. The
+/// source is the same for every set and so are the values (every lane does its own scalar
+/// operations); only the release build's AVX2 and AVX-512 machine code goes untested by
+/// `cargo test` (`cargo test --release` runs it).
 #[derive(Clone, Copy)]
 enum Isa {
     /// Whatever the build targets (SSE2 on a default x86-64 build).
     Baseline,
-    #[cfg(target_arch = "x86_64")]
+    #[cfg(all(target_arch = "x86_64", not(debug_assertions)))]
     Avx2,
     #[cfg(all(target_arch = "x86_64", not(debug_assertions)))]
     Avx512,
@@ -250,9 +253,8 @@ enum Isa {
 
 impl Isa {
     fn detect() -> Self {
-        #[cfg(target_arch = "x86_64")]
+        #[cfg(all(target_arch = "x86_64", not(debug_assertions)))]
         {
-            #[cfg(not(debug_assertions))]
             if std::arch::is_x86_feature_detected!("avx512f") {
                 return Isa::Avx512;
             }
@@ -300,7 +302,7 @@ fn stream_collide_chunked<T: Real, K: ChunkCollision<T>, const L: usize>(
             }
             // SAFETY (both): `detect` found the instruction set on this CPU; the row contract is
             // that of `stream_collide_row`, which this task meets (one task per row).
-            #[cfg(target_arch = "x86_64")]
+            #[cfg(all(target_arch = "x86_64", not(debug_assertions)))]
             Isa::Avx2 => unsafe {
                 stream_collide_row_avx2::<T, K, L>(grid, solid, src, out, op, row, streaming)
             },
@@ -370,7 +372,7 @@ fn fence_streaming_stores() {
 /// `stream_collide_row` compiled for AVX2: the lane loops run 8 f32 or 4 f64 lanes at a time.
 /// Vector width changes no result: every lane still does its own scalar operations (Rust never
 /// fuses a multiply and an add into an FMA on its own).
-#[cfg(target_arch = "x86_64")]
+#[cfg(all(target_arch = "x86_64", not(debug_assertions)))]
 #[target_feature(enable = "avx2")]
 fn stream_collide_row_avx2<T: Real, K: ChunkCollision<T>, const L: usize>(
     grid: &Grid,
