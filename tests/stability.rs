@@ -413,23 +413,37 @@ steps = 200
     }
 }
 
-/// A small coupled scene (one short cilium, driven at a period of 100 steps) for 100,000 fluid
-/// steps, a thousand beats: every state stays finite, the fluid speed stays below twice the cilium
-/// tip's largest speed (nothing else drives the fluid, and the fluid moves no faster than the wall
-/// that drives it in a flow this slow, up to the difference between the tip's mean motion and its
-/// fastest node), and the fluid mass stays within 1e-4 of that after the first step (covering and
-/// uncovering exchange mass with the body at each step; the refill takes the neighbours' mean
-/// density, so the exchange averages out over beats).
+/// A small coupled scene (one short cilium, driven at a period of 100 steps) for 20,000 fluid
+/// steps, two hundred beats: every state stays finite, the fluid speed stays below twice the
+/// cilium tip's largest speed (nothing else drives the fluid, and the fluid moves no faster than
+/// the wall that drives it in a flow this slow, up to the difference between the tip's mean motion
+/// and its fastest node), and the fluid mass stays within 1e-4 of that after the first step
+/// (covering and uncovering exchange mass with the body at each step; the refill takes the
+/// neighbours' mean density, so the exchange averages out over beats). The thousand beats of
+/// `a_small_coupled_scene_runs_100000_steps` hold the same bounds; at the test build's
+/// optimisation level they took three to five minutes, a fifth of the whole test run.
 #[test]
+fn a_small_coupled_scene_runs_20000_steps() {
+    small_coupled_scene(20_000);
+}
+
+/// The scene of `a_small_coupled_scene_runs_20000_steps` for 100,000 steps, a thousand beats:
+/// `cargo test --release --test stability -- --ignored`.
+#[test]
+#[ignore = "about a minute in release: the thousand-beat run"]
 fn a_small_coupled_scene_runs_100000_steps() {
-    let mut sim = simulation(
+    small_coupled_scene(100_000);
+}
+
+fn small_coupled_scene(steps: u64) {
+    let mut sim = simulation(&format!(
         r#"
 [domain]
 size = [12, 16, 12]
 [fluid]
 precision = "f32"
 [cilia]
-pattern = { count = [1, 1], spacing = 12.0, origin = [6.0, 0.0, 6.0] }
+pattern = {{ count = [1, 1], spacing = 12.0, origin = [6.0, 0.0, 6.0] }}
 length = 8.0
 width = 4.0
 node_spacing = 1.3333333333333333
@@ -437,9 +451,9 @@ node_spacing = 1.3333333333333333
 angular_frequency = 0.06283185307179587
 force = 0.002
 [run]
-steps = 100000
-"#,
-    );
+steps = {steps}
+"#
+    ));
     // The fluid mass of the first step is the reference: the cells the cilium covers at its first
     // step leave the fluid then (about 5.6 % of this box).
     sim.step().expect("first step");
@@ -447,7 +461,7 @@ steps = 100000
     let mut last_tip = DVec3::from_slice(&sim.solids().expect("bodies").tip_positions());
     let mut tip_speed: f64 = 0.0;
     let mut worst_mass: f64 = 0.0;
-    for t in 2..=100_000u64 {
+    for t in 2..=steps {
         sim.step().expect("the coupled step holds");
         let tip = DVec3::from_slice(&sim.solids().expect("bodies").tip_positions());
         tip_speed = tip_speed.max((tip - last_tip).length());
@@ -463,7 +477,7 @@ steps = 100000
         }
     }
     sim.check_state().expect("the whole state passes the guard");
-    println!("100,000 steps: largest tip speed {tip_speed:.3e}, worst mass drift {worst_mass:.2e}");
+    println!("{steps} steps: largest tip speed {tip_speed:.3e}, worst mass drift {worst_mass:.2e}");
     assert!(worst_mass < 1e-4, "fluid mass drifted by {worst_mass:e}");
 }
 
