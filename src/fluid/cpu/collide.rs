@@ -162,25 +162,17 @@ pub fn collide_ladd<T: Real>(g: &mut [T; Q], ls: T, lb: T, rho0: T, force: [T; 3
     // Second moment of the deviations: Pi - rho_0 c_s^2 I. Order xx, yy, zz, xy, xz, yz.
     let mut p = [T::zero(); 6];
     for i in 1..Q {
-        let c = C[i];
+        let cc = CC[i];
         let v = g[i];
-        if c[0] != 0 {
-            p[0] = p[0] + v;
-        }
-        if c[1] != 0 {
-            p[1] = p[1] + v;
-        }
-        if c[2] != 0 {
-            p[2] = p[2] + v;
-        }
-        if c[0] * c[1] != 0 {
-            p[3] = p[3] + T::of((c[0] * c[1]) as f64) * v;
-        }
-        if c[0] * c[2] != 0 {
-            p[4] = p[4] + T::of((c[0] * c[2]) as f64) * v;
-        }
-        if c[1] * c[2] != 0 {
-            p[5] = p[5] + T::of((c[1] * c[2]) as f64) * v;
+        for k in 0..6 {
+            if cc[k] != 0 {
+                // The diagonal terms add v itself (c_a^2 = 1), the off-diagonal ones c_a c_b v.
+                p[k] = if k < 3 {
+                    p[k] + v
+                } else {
+                    p[k] + T::of(cc[k] as f64) * v
+                };
+            }
         }
     }
     let rho = rho0 + drho;

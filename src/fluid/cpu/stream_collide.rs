@@ -10,11 +10,11 @@
 //! collided by `collide_lanes.rs` in loops over lanes that the compiler vectorises, and stored
 //! with the solid mask (solid cells are computed with their chunk and not stored); a chunk away
 //! from both row ends in a row without solid cells skips the wrap and mask tests. The next
-//! chunks' lines are prefetched, and the row loop is compiled for AVX2 and (in release builds)
-//! AVX-512 besides the build's baseline and picked at run time. Each lane performs exactly the
-//! scalar operations of `collide::collide`, so the result is bit for bit that of the per-cell
-//! formulation, which tests/fluid_cpu_fast_path.rs checks. This file must not touch the
-//! arithmetic of the operator: `collide.rs` stays its one definition.
+//! chunks' lines are prefetched, and in release builds the row loop is compiled for AVX2 and
+//! AVX-512 besides the build's baseline and picked at run time (dev and test builds: see `Isa`).
+//! Each lane performs exactly the scalar operations of `collide::collide`, so the result is bit
+//! for bit that of the per-cell formulation, which tests/fluid_cpu_fast_path.rs checks. This file
+//! must not touch the arithmetic of the operator: `collide.rs` stays its one definition.
 
 use super::collide::Relaxation;
 use super::collide_lanes::{Chunk, ChunkCollision, Ladd, Mrt, TwoRate};
