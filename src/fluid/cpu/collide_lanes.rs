@@ -213,7 +213,9 @@ fn collide_ladd<T: Real, const L: usize>(
     each!(i {
         let w = T::of(W[i]);
         for l in 0..L {
-            let pcc = super::collide::cc_dot(i, [0, 1, 2, 3, 4, 5].map(|k| post[k][l]));
+            // Written out: `array::map` was left a call per lane and direction at opt-level 2.
+            let p = [post[0][l], post[1][l], post[2][l], post[3][l], post[4][l], post[5][l]];
+            let pcc = super::collide::cc_dot(i, p);
             let cj = dot_c(i, &js, l);
             g[i][l] = w * (drho[l] + T::of(3.0) * cj + T::of(4.5) * pcc - T::of(1.5) * post_tr[l]);
         }
