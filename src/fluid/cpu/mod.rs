@@ -50,6 +50,48 @@ pub trait Real:
     fn as_f64(self) -> f64;
     /// An integer below 2^24, exactly (without a detour through f64, for vectorised loops).
     fn of_u24(x: u32) -> Self;
+    /// The chunked stream-and-collide kernel in this precision, which every public entry point of
+    /// [`stream_collide`] calls. A method of each impl rather than a generic function, so that
+    /// the kernel is compiled once, here: from opt-level 2 up, a crate that calls a generic
+    /// function of another compiles its own copy of it, and every test crate stepping a fluid
+    /// compiled the kernel's 1.5 MB of machine code again.
+    #[expect(
+        clippy::too_many_arguments,
+        reason = "the union of the public entry points' inputs"
+    )]
+    fn stream_collide_full(
+        grid: &Grid,
+        solid: &[bool],
+        src: &[Self],
+        dst: &mut [Self],
+        relax: &Relaxation,
+        rho0: Self,
+        force: [Self; 3],
+        stores: stream_collide::Stores,
+        noise: Option<&stream_collide::StepNoise>,
+    );
+}
+
+/// The body of both impls' [`Real::stream_collide_full`].
+macro_rules! stream_collide_full_in {
+    ($t:ty) => {
+        #[inline(never)]
+        fn stream_collide_full(
+            grid: &Grid,
+            solid: &[bool],
+            src: &[$t],
+            dst: &mut [$t],
+            relax: &Relaxation,
+            rho0: $t,
+            force: [$t; 3],
+            stores: stream_collide::Stores,
+            noise: Option<&stream_collide::StepNoise>,
+        ) {
+            stream_collide::stream_collide_full(
+                grid, solid, src, dst, relax, rho0, force, stores, noise,
+            );
+        }
+    };
 }
 
 impl Real for f32 {
@@ -69,6 +111,7 @@ impl Real for f32 {
     fn of_u24(x: u32) -> Self {
         x as f32
     }
+    stream_collide_full_in!(f32);
 }
 
 impl Real for f64 {
@@ -88,6 +131,7 @@ impl Real for f64 {
     fn of_u24(x: u32) -> Self {
         x as f64
     }
+    stream_collide_full_in!(f64);
 }
 
 /// The CPU reference backend.

@@ -65,7 +65,7 @@ pub fn stream_collide_storing<T: Real>(
     force: [T; 3],
     stores: Stores,
 ) {
-    stream_collide_full(grid, solid, src, dst, relax, rho0, force, stores, None);
+    T::stream_collide_full(grid, solid, src, dst, relax, rho0, force, stores, None);
 }
 
 /// The thermal noise of one step for [`stream_collide_with_noise`]: k_B T, the amplitudes of
@@ -93,7 +93,7 @@ pub fn stream_collide_with_noise<T: Real>(
     force: [T; 3],
     noise: Option<&StepNoise>,
 ) {
-    stream_collide_full(
+    T::stream_collide_full(
         grid,
         solid,
         src,
@@ -106,11 +106,12 @@ pub fn stream_collide_with_noise<T: Real>(
     );
 }
 
+/// The kernel behind [`Real::stream_collide_full`], which each precision's impl calls.
 #[expect(
     clippy::too_many_arguments,
     reason = "the union of the public entry points' inputs"
 )]
-fn stream_collide_full<T: Real>(
+pub(super) fn stream_collide_full<T: Real>(
     grid: &Grid,
     solid: &[bool],
     src: &[T],
