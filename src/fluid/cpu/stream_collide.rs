@@ -239,6 +239,8 @@ impl<T: Real, K: ChunkCollision<T>> ChunkCollision<T> for Thermal<T, K> {
 /// instead of 8.1 on 2 cores, and without the AVX2 ones 3.8 (a test run builds it twice, as the
 /// library and as its unit tests). At the dev profile's opt-level 1 the AVX2 copy ran no faster:
 /// a small coupled test scene took 175 s of steps on the baseline row against 169 on AVX2. The
+/// test profile compiles this crate at opt-level 3, where AVX2 may well be faster (not measured),
+/// but its copies would double the kernel's share of the test build again. The
 /// source is the same for every set and so are the values (every lane does its own scalar
 /// operations); only the release build's AVX2 and AVX-512 machine code goes untested by
 /// `cargo test` (`cargo test --release` runs it).
