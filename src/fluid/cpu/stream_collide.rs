@@ -564,9 +564,7 @@ fn gather<T: Real, const L: usize>(
     x0: usize,
     len: usize,
 ) {
-    // Written out per direction, so that c_x is a constant and each direction keeps only the
-    // branches its sign needs.
-    each!(i {
+    for i in 0..Q {
         let cx = C[i][0];
         let row = src_row[i];
         // Only the first cell of a row (pulling from x = -1) and the last (from x = nx) wrap.
@@ -586,40 +584,15 @@ fn gather<T: Real, const L: usize>(
             g[i][..L - 1].copy_from_slice(&src[start..start + L - 1]);
             g[i][L - 1] = src[row];
         } else {
-            // The short last chunk of a row, or a row shorter than a chunk.
-            g[i] = [T::zero(); L];
-            let from = &src[start..start + (hi - lo)];
-            // SAFETY: `from` holds hi - lo <= L - lo values and lane `lo` has L - lo after it.
-            unsafe { copy_short::<T, L>(from.as_ptr(), g[i][lo..].as_mut_ptr(), hi - lo) };
+            g[i][lo..hi].copy_from_slice(&src[start..start + (hi - lo)]);
             if lo == 1 {
                 g[i][0] = src[row + nx - 1];
             }
             if hi < len {
                 g[i][len - 1] = src[row];
             }
+            g[i][len..].fill(T::zero());
         }
-    });
-}
-
-/// Copies `len` values, at most `L` (a power of two), from `from` to `to` in pieces of `L / 2`,
-/// `L / 4`, ... values, each a copy of constant size that compiles to a few moves: a copy of
-/// variable length is a call of `memcpy`, whose overhead outweighed the copy of a chunk's short
-/// run (19 calls a chunk).
-///
-/// # Safety
-/// `from .. from + len` is readable, `to .. to + len` writable, and the two do not overlap.
-#[inline(always)]
-unsafe fn copy_short<T: Copy, const L: usize>(from: *const T, to: *mut T, len: usize) {
-    debug_assert!(L.is_power_of_two() && len <= L);
-    let mut done = 0;
-    let mut piece = L;
-    while piece > 0 {
-        if len & piece != 0 {
-            // SAFETY: done + piece <= len, so the piece lies in both ranges.
-            unsafe { std::ptr::copy_nonoverlapping(from.add(done), to.add(done), piece) };
-            done += piece;
-        }
-        piece /= 2;
     }
 }
 
@@ -719,21 +692,12 @@ unsafe fn store<T: Real, const L: usize>(
     streaming: bool,
 ) {
     let p = out.get();
-    let len = mask.len();
-    let any_solid = any_set(mask);
-    if len == L && !any_solid {
+    let full = mask.len() == L && !mask.iter().any(|s| *s);
+    if full {
         each!(i {
             // SAFETY: per the contract, i * n + cell0 + L <= Q * n, the range is ours, and with
             // `streaming` it starts on a cache line.
             unsafe { store_run(&g[i], p.add(i * n + cell0), streaming) };
-        });
-    } else if !any_solid {
-        // The short last chunk of a row (nx not a multiple of L), one run per direction: cell by
-        // cell it took 19 scattered stores a cell.
-        each!(i {
-            // SAFETY: per the contract, i * n + cell0 + len <= Q * n and the range is ours; the
-            // chunk's run holds L >= len values.
-            unsafe { copy_short::<T, L>(g[i].as_ptr(), p.add(i * n + cell0), len) };
         });
     } else {
         for (l, s) in mask.iter().enumerate() {
