@@ -420,8 +420,9 @@ steps = 200
 /// and its fastest node), and the fluid mass stays within 1e-4 of that after the first step
 /// (covering and uncovering exchange mass with the body at each step; the refill takes the
 /// neighbours' mean density, so the exchange averages out over beats). The thousand beats of
-/// `a_small_coupled_scene_runs_100000_steps` hold the same bounds; at the test build's
-/// optimisation level they took three to five minutes, a fifth of the whole test run.
+/// `a_small_coupled_scene_runs_100000_steps` hold the same bounds; they took three to five
+/// minutes when tests were built at opt-level 1, and 82 s at the test profile's opt-level 3
+/// (this run 17 s), a tenth of a whole CI run on 2 cores.
 #[test]
 fn a_small_coupled_scene_runs_20000_steps() {
     small_coupled_scene(20_000);
