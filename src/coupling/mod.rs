@@ -32,6 +32,7 @@
 
 mod cover;
 pub mod geometry;
+pub mod line_scan;
 pub mod surface_links;
 
 use crate::fluid::links::{Layout, StaticWalls};
@@ -40,12 +41,10 @@ use crate::lattice::C;
 use cover::{ColumnHit, Covered, cover_body};
 use geometry::Triangle;
 use glam::DVec3;
+use line_scan::{LineScratch, triangle_crossings_by_lines};
 use rayon::prelude::*;
 use std::collections::HashMap;
-use surface_links::{
-    Candidate, Crossing, CrossingTable, candidate_crossings, key, triangle_candidates,
-    triangle_crossings,
-};
+use surface_links::{Crossing, CrossingTable, key};
 
 /// A surface point: the three nodes of the triangle it lies on and its barycentric weights.
 #[derive(Clone, Copy, Debug, PartialEq, Default)]
@@ -126,15 +125,11 @@ struct CoverState {
 
 const NEXT: u32 = 1 << 31;
 
-/// Per chunk of triangles, kept between steps: its crossings, the side scratch, and the segments
-/// that may cross its triangles (per triangle, `starts[t]..starts[t + 1]` of `candidates`; `None`
-/// for a triangle that was degenerate when they were found, which is scanned in full).
+/// Per chunk of triangles, kept between steps: its crossings and the line scan's scratch.
 #[derive(Debug, Default)]
 struct ChunkScratch {
     out: Vec<Crossing>,
-    sides: Vec<(bool, f64)>,
-    candidates: Vec<Candidate>,
-    starts: Vec<Option<(u32, u32)>>,
+    lines: LineScratch,
 }
 
 /// Bodies of at least this many triangles in all are covered in parallel. Below it one body after
@@ -157,12 +152,6 @@ struct AssemblyRun {
     shadowed: usize,
 }
 
-/// How far (in cells) a body's nodes may move from where its candidate segments were found
-/// before they are found again: a larger margin means fewer searches and more candidates each
-/// step. A quarter cell lets a cilium tip beating at 3e-3 cells a step keep them for some 80
-/// steps.
-const CANDIDATE_MARGIN: f64 = 0.25;
-
 /// The coupling stage: owns its scratch between steps, so a step allocates nothing once warm.
 pub struct Coupling {
     layout: Layout,
@@ -178,9 +167,8 @@ pub struct Coupling {
     /// Per body, the column crossings and covered cells of its last cover.
     body_cover: Vec<(Vec<ColumnHit>, Vec<Covered>)>,
     chunks: Vec<ChunkScratch>,
-    /// Per body, whether its candidates are found again this step; and the chunks of triangles
-    /// (body, first, end) the crossings are found in. Kept, like all scratch here.
-    stale: Vec<bool>,
+    /// The chunks of triangles (body, first, end) the crossings are found in. Kept, like all
+    /// scratch here.
     work: Vec<(u32, usize, usize)>,
     assembly: Vec<AssemblyRun>,
     table: CrossingTable,
@@ -191,10 +179,6 @@ pub struct Coupling {
     last_positions: Vec<Vec<DVec3>>,
     /// The unaveraged node forces of the last step, per body.
     previous: Vec<Vec<DVec3>>,
-    /// Per body, the node positions its candidate segments were found at (empty: none yet).
-    candidate_positions: Vec<Vec<DVec3>>,
-    /// Candidate searches so far, for reports and tests.
-    candidate_searches: u64,
     links_changed: bool,
     stats: CouplingStats,
 }
@@ -231,7 +215,6 @@ impl Coupling {
             },
             body_cover: Vec::new(),
             chunks: Vec::new(),
-            stale: Vec::new(),
             work: Vec::new(),
             assembly: Vec::new(),
             table: CrossingTable::default(),
@@ -241,8 +224,6 @@ impl Coupling {
             change_owners: Vec::new(),
             last_positions: vec![Vec::new(); bodies],
             previous: Vec::new(),
-            candidate_positions: vec![Vec::new(); bodies],
-            candidate_searches: 0,
             links_changed: false,
             stats: CouplingStats::default(),
         }
@@ -276,12 +257,6 @@ impl Coupling {
     /// step that follows, besides the fixed solids.
     pub fn covered_cells(&self) -> usize {
         self.cover.list.len()
-    }
-
-    /// How many times a body's candidate segments were searched for since the start: once per
-    /// body at the first update, then whenever it moved farther than the margin.
-    pub fn candidate_searches(&self) -> u64 {
-        self.candidate_searches
     }
 
     /// Rebuilds the node changes and links for the bodies at the start of a step.
@@ -459,35 +434,10 @@ impl Coupling {
         fluid_cell(&self.fixed_solid, &self.cover.slot, cell)
     }
 
-    /// Whether a body's nodes have moved more than [`CANDIDATE_MARGIN`] from where its candidate
-    /// segments were found (or none were found yet); if so, the positions are taken as the new
-    /// reference.
-    fn candidates_stale(&mut self, b: usize, positions: &[DVec3]) -> bool {
-        let reference = &mut self.candidate_positions[b];
-        let stale = reference.len() != positions.len()
-            || reference
-                .iter()
-                .zip(positions)
-                .any(|(r, x)| (*x - *r).length_squared() > CANDIDATE_MARGIN * CANDIDATE_MARGIN);
-        if stale {
-            reference.clear();
-            reference.extend_from_slice(positions);
-        }
-        stale
-    }
-
-    /// The crossings of every triangle, through the candidate segments of each body: found again
-    /// (a full scan of the nodes near each triangle, grown by the margin) only when the body has
-    /// moved farther than [`CANDIDATE_MARGIN`] since, and otherwise only re-tested, which gives
-    /// the crossings of a full scan exactly, in the same order (tested against it).
+    /// The crossings of every triangle, found line by line (`line_scan.rs`) in parallel over
+    /// fixed chunks of triangles and merged in triangle order into the table of nearest crossings.
     fn update_links(&mut self, bodies: &[BodySurface]) {
         const CHUNK: usize = 256;
-        self.stale.clear();
-        for (b, body) in bodies.iter().enumerate() {
-            let stale = self.candidates_stale(b, body.positions);
-            self.stale.push(stale);
-        }
-        self.candidate_searches += self.stale.iter().filter(|s| **s).count() as u64;
         self.work.clear();
         for (b, tris) in self.triangles.iter().enumerate() {
             for from in (0..tris.len()).step_by(CHUNK) {
@@ -499,42 +449,20 @@ impl Coupling {
         if self.chunks.len() < parts {
             self.chunks.resize_with(parts, Default::default);
         }
-        let (layout, triangles, stale) = (&self.layout, &self.triangles, &self.stale);
+        let (layout, triangles) = (&self.layout, &self.triangles);
         self.chunks[..parts]
             .par_iter_mut()
             .zip(self.work.par_iter())
             .for_each(|(scratch, &(body, from, to))| {
-                let tris = &triangles[body as usize][from..to];
-                if stale[body as usize] || scratch.starts.len() != tris.len() {
-                    scratch.candidates.clear();
-                    scratch.starts.clear();
-                    for t in tris {
-                        let from = scratch.candidates.len() as u32;
-                        let found =
-                            triangle_candidates(t, CANDIDATE_MARGIN, &mut scratch.candidates);
-                        scratch
-                            .starts
-                            .push(found.map(|()| (from, scratch.candidates.len() as u32)));
-                    }
-                }
                 scratch.out.clear();
-                for (t, range) in tris.iter().zip(&scratch.starts) {
-                    match range {
-                        Some((a, b)) => candidate_crossings(
-                            layout,
-                            body,
-                            t,
-                            &scratch.candidates[*a as usize..*b as usize],
-                            &mut scratch.out,
-                        ),
-                        None => triangle_crossings(
-                            layout,
-                            body,
-                            t,
-                            &mut scratch.sides,
-                            &mut scratch.out,
-                        ),
-                    }
+                for t in &triangles[body as usize][from..to] {
+                    triangle_crossings_by_lines(
+                        layout,
+                        body,
+                        t,
+                        &mut scratch.lines,
+                        &mut scratch.out,
+                    );
                 }
             });
         let expected: usize = self.chunks[..parts].iter().map(|c| c.out.len()).sum();

@@ -48,12 +48,12 @@ pub fn key(cell: usize, dir: usize) -> u64 {
 
 /// The box of lattice nodes around a triangle that a scan visits: its first node (lower corner,
 /// integer-valued) and its extent. The inner nodes (all but the outer layer) are the start nodes
-/// whose links can reach the triangle grown by `margin` on every side: within one cell (the
-/// longest |c_i| component) of that grown box. The outer layer is a halo whose sides are known
-/// but whose own links are not followed, so no bounds checks are needed.
-fn scan_box(t: &Triangle, margin: f64) -> (DVec3, [usize; 3]) {
-    let lo = t.p[0].min(t.p[1]).min(t.p[2]) - DVec3::splat(margin);
-    let hi = t.p[0].max(t.p[1]).max(t.p[2]) + DVec3::splat(margin);
+/// whose links can reach the triangle: within one cell (the longest |c_i| component) of its
+/// bounding box. The outer layer is a halo whose sides are known but whose own links are not
+/// followed, so no bounds checks are needed.
+pub(super) fn scan_box(t: &Triangle) -> (DVec3, [usize; 3]) {
+    let lo = t.p[0].min(t.p[1]).min(t.p[2]);
+    let hi = t.p[0].max(t.p[1]).max(t.p[2]);
     let first = (lo - DVec3::splat(1.5)).ceil() - DVec3::ONE;
     let last = (hi + DVec3::splat(0.5)).floor() + DVec3::ONE;
     let dims = [0, 1, 2].map(|a| ((last[a] - first[a]) as i64 + 1).max(0) as usize);
@@ -62,11 +62,11 @@ fn scan_box(t: &Triangle, margin: f64) -> (DVec3, [usize; 3]) {
 
 /// The crossing of the segment from lattice node `corner` (its lower corner, integer-valued) along
 /// odd direction `i` with triangle `t`, given the sides of its two ends: both links of the
-/// segment, or nothing. The one place the crossing is computed, so that the full scan and the scan
-/// of cached candidates give the same crossings bit for bit.
+/// segment, or nothing. The one place the crossing is computed, so that the full scan and the line
+/// scan (`line_scan.rs`) give the same crossings bit for bit.
 #[inline]
 #[allow(clippy::too_many_arguments)]
-fn segment_crossings(
+pub(super) fn segment_crossings(
     layout: &Layout,
     body: u32,
     t: &Triangle,
@@ -124,7 +124,7 @@ pub fn triangle_crossings(
     if t.is_degenerate() {
         return;
     }
-    let (first, dims) = scan_box(t, 0.0);
+    let (first, dims) = scan_box(t);
     if dims.iter().any(|&d| d < 3) {
         return;
     }
@@ -163,95 +163,6 @@ pub fn triangle_crossings(
         }
     }
     debug_assert!(out.iter().all(|c| c.dir() < Q));
-}
-
-/// A lattice segment that may cross a triangle: its start node (lower corner, integer-valued) and
-/// its odd direction.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Candidate {
-    pub corner: [i32; 3],
-    pub dir: u8,
-}
-
-/// Appends to `out`, in the order [`triangle_crossings`] visits them, every segment that can cross
-/// any triangle whose corners lie within `margin` of those of `t`: such a triangle lies within
-/// `margin` of `t` (each of its points is the same convex combination of corners moved by at
-/// most `margin`), so a segment it crosses comes within `margin` of `t`'s plane and of `t`'s
-/// bounding box. Those two necessary conditions select the candidates. `None` for a degenerate
-/// triangle, whose plane says nothing: it must be scanned in full.
-pub fn triangle_candidates(t: &Triangle, margin: f64, out: &mut Vec<Candidate>) -> Option<()> {
-    if t.is_degenerate() {
-        return None;
-    }
-    let (first, dims) = scan_box(t, margin);
-    let lo = t.p[0].min(t.p[1]).min(t.p[2]) - DVec3::splat(margin);
-    let hi = t.p[0].max(t.p[1]).max(t.p[2]) + DVec3::splat(margin);
-    let n = t.normal.length();
-    // The plane values are |normal| times distances; a relative 1e-9 covers their rounding.
-    let band = n * margin + 1e-9 * n * (1.0 + t.p[0].length());
-    for c in 1..dims[2].saturating_sub(1) {
-        for b in 1..dims[1].saturating_sub(1) {
-            for a in 1..dims[0].saturating_sub(1) {
-                let corner = first + DVec3::new(a as f64, b as f64, c as f64);
-                let p = corner + DVec3::splat(0.5);
-                let d0 = t.plane_value(p);
-                for i in (1..Q).step_by(2) {
-                    let ci = C[i];
-                    let e = p + DVec3::new(ci[0] as f64, ci[1] as f64, ci[2] as f64);
-                    let d1 = t.plane_value(e);
-                    let near_plane = (d0 <= band && d1 >= -band)
-                        || (d0 >= -band && d1 <= band)
-                        || d0.abs() <= band
-                        || d1.abs() <= band;
-                    let in_box = (0..3).all(|k| p[k].min(e[k]) <= hi[k] && p[k].max(e[k]) >= lo[k]);
-                    if near_plane && in_box {
-                        out.push(Candidate {
-                            corner: corner.to_array().map(|v| v as i32),
-                            dir: i as u8,
-                        });
-                    }
-                }
-            }
-        }
-    }
-    Some(())
-}
-
-/// Appends the crossings of triangle `t` among `candidates` (from [`triangle_candidates`] for a
-/// triangle whose corners have since moved by at most its margin): exactly what
-/// [`triangle_crossings`] finds, in the same order.
-pub fn candidate_crossings(
-    layout: &Layout,
-    body: u32,
-    t: &Triangle,
-    candidates: &[Candidate],
-    out: &mut Vec<Crossing>,
-) {
-    if t.is_degenerate() {
-        return;
-    }
-    let project = t.projector();
-    let reach = t.normal.length() * std::f64::consts::SQRT_2;
-    // The start nodes the full scan follows: the inner nodes of its box.
-    let (first, dims) = scan_box(t, 0.0);
-    let inner_lo = first + DVec3::ONE;
-    let inner_hi =
-        first + DVec3::new(dims[0] as f64, dims[1] as f64, dims[2] as f64) - DVec3::splat(2.0);
-    for cand in candidates {
-        let corner = DVec3::from_array(cand.corner.map(|v| v as f64));
-        if corner.cmplt(inner_lo).any() || corner.cmpgt(inner_hi).any() {
-            continue;
-        }
-        let p = corner + DVec3::splat(0.5);
-        let side0 = t.side(p);
-        if side0.1.abs() > reach {
-            continue;
-        }
-        let i = cand.dir as usize;
-        let ci = C[i];
-        let side1 = t.side(p + DVec3::new(ci[0] as f64, ci[1] as f64, ci[2] as f64));
-        segment_crossings(layout, body, t, &project, corner, i, side0, side1, out);
-    }
 }
 
 /// The nearest crossing per (cell, direction), in first-seen order, with a hash index.
@@ -396,9 +307,6 @@ mod tests {
             z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
             ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
         }
-        fn unit(&mut self) -> DVec3 {
-            DVec3::new(self.next(), self.next(), self.next()) * 2.0 - DVec3::ONE
-        }
     }
 
     /// The table keeps, per key, the nearest crossing (the first of equally near ones), lists the
@@ -443,51 +351,5 @@ mod tests {
                 assert_eq!(table.contains(k), want.iter().any(|w| w.key == k), "{k}");
             }
         }
-    }
-
-    /// The candidates found for a triangle give exactly the crossings of a full scan, in the same
-    /// order, for the triangle moved by anything up to the margin: on 2,000 random triangles of
-    /// the size of a surface element (edges 0.5 to 2 cells), some on lattice planes and through
-    /// lattice nodes (where the symbolic perturbation decides), each corner moved by up to the
-    /// margin in a random direction. A candidate set that missed one crossing would fail here.
-    #[test]
-    fn cached_candidates_give_the_full_scan_exactly_within_the_margin() {
-        let layout = Layout::new([16, 16, 16], [true; 3], [[[0.0; 3]; 2]; 3]);
-        let mut rng = Mix(7);
-        let (mut sides, mut full, mut cached, mut cands) =
-            (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-        let margin = 0.25;
-        let mut crossings = 0;
-        for k in 0..2000 {
-            let centre = DVec3::splat(8.0) + rng.unit() * 3.0;
-            let size = 0.5 + 1.5 * rng.next();
-            let mut p = [0, 1, 2].map(|_| centre + rng.unit() * size);
-            if k % 4 == 0 {
-                // On a lattice plane (z = const through node centres) with a corner on a node.
-                for c in &mut p {
-                    c.z = 8.5;
-                }
-                p[0] = p[0].floor() + DVec3::splat(0.5);
-            }
-            let t0 = Triangle::new(p, [0, 1, 2]);
-            cands.clear();
-            if triangle_candidates(&t0, margin, &mut cands).is_none() {
-                continue;
-            }
-            for _ in 0..4 {
-                let moved = p.map(|c| {
-                    let d = rng.unit();
-                    c + d.normalize_or_zero() * margin * rng.next()
-                });
-                let t = Triangle::new(moved, [0, 1, 2]);
-                full.clear();
-                cached.clear();
-                triangle_crossings(&layout, 0, &t, &mut sides, &mut full);
-                candidate_crossings(&layout, 0, &t, &cands, &mut cached);
-                assert_eq!(full, cached, "triangle {k}: {p:?} moved to {moved:?}");
-                crossings += full.len();
-            }
-        }
-        assert!(crossings > 10_000, "the test saw {crossings} crossings");
     }
 }

@@ -1,0 +1,403 @@
+//! The crossings of one triangle found line by line, at a cost proportional to its area.
+//!
+//! [`triangle_crossings`] visits every lattice node of the triangle's bounding box and follows
+//! its nine segments: for a surface element of about one cell, some thirty segments for each one
+//! that crosses. Here, for each of the nine segment directions c, only the lattice lines along c
+//! whose shadow (their projection along c) falls on the triangle's shadow are visited, and on
+//! each line only the segments that come near the triangle's plane. Those segments are a superset,
+//! by a margin far above rounding, of every segment the full scan finds crossing the triangle;
+//! each is then tested with the full scan's own predicates in the same arithmetic
+//! ([`segment_crossings`]), and the crossings are put in the full scan's order, so the two give the
+//! same list bit for bit (tested below on random triangles). A triangle too thin for that margin
+//! argument is handed to the full scan. This file decides which segments to test, nothing else.
+
+use super::geometry::Triangle;
+use super::surface_links::{Crossing, scan_box, segment_crossings, triangle_crossings};
+use crate::fluid::links::Layout;
+use crate::lattice::{C, Q};
+use glam::DVec3;
+
+/// Scratch of [`triangle_crossings_by_lines`], kept between calls so that a step allocates
+/// nothing once warm.
+#[derive(Debug, Default)]
+pub struct LineScratch {
+    found: Vec<Crossing>,
+    /// Per crossing found: its position in the full scan's order, and its index in `found`.
+    order: Vec<(u64, u32)>,
+    sides: Vec<(bool, f64)>,
+}
+
+/// A triangle whose smallest altitude is below this fraction of its longest edge goes to the full
+/// scan. Above it, the rounding of its barycentric weights stays below 1e-11 (relative error
+/// 1e-16 times the ratio of edge to altitude), far inside the margin argued below.
+const MIN_ALTITUDE: f64 = 1e-4;
+
+/// The lattice lines along one odd direction c, in corner coordinates (a node's centre is its
+/// corner + 1/2). A line is named by two integers (u, v) and its corners by an integer t:
+/// `k[m] = t`, `k[v_axis] = v`, `k[r] = r_u u + r_t t`, and the segment from corner t along c
+/// ends at corner `t + step`. The map y -> (mu . y, y[v_axis]) sends every point of a line to
+/// its (u, v) (for node centres, plus the image of the half-cell offset).
+struct Lines {
+    m: usize,
+    v_axis: usize,
+    r: usize,
+    r_u: i64,
+    r_t: i64,
+    step: i64,
+    mu: [f64; 3],
+}
+
+impl Lines {
+    /// The lines along `c`, which has one or two non-zero components (a moving D3Q19 direction):
+    /// along an axis a, t counts k[a] and (u, v) are the next two axes; along a diagonal of axes
+    /// a < b, t counts k[b], v is the third axis and u = c_a k[a] - c_b k[b].
+    const fn along(c: [i32; 3]) -> Self {
+        let c = [c[0] as i64, c[1] as i64, c[2] as i64];
+        let a = if c[0] != 0 {
+            0
+        } else if c[1] != 0 {
+            1
+        } else {
+            2
+        };
+        let b = if a < 2 && c[a + 1] != 0 {
+            a + 1
+        } else if a == 0 && c[2] != 0 {
+            2
+        } else {
+            3
+        };
+        assert!(
+            c[0] == 0 || c[1] == 0 || c[2] == 0,
+            "a moving D3Q19 direction"
+        );
+        if b == 3 {
+            let (r, v_axis) = ((a + 1) % 3, (a + 2) % 3);
+            let mut mu = [0.0; 3];
+            mu[r] = 1.0;
+            return Self {
+                m: a,
+                v_axis,
+                r,
+                r_u: 1,
+                r_t: 0,
+                step: c[a],
+                mu,
+            };
+        }
+        let mut mu = [0.0; 3];
+        mu[a] = c[a] as f64;
+        mu[b] = -c[b] as f64;
+        Self {
+            m: b,
+            v_axis: 3 - a - b,
+            r: a,
+            r_u: c[a],
+            r_t: c[a] * c[b],
+            step: c[b],
+            mu,
+        }
+    }
+
+    fn map(&self, y: DVec3) -> [f64; 2] {
+        let u = self.mu[0] * y.x + self.mu[1] * y.y + self.mu[2] * y.z;
+        [u, y[self.v_axis]]
+    }
+
+    fn corner(&self, u: i64, v: i64, t: i64) -> [i64; 3] {
+        let mut k = [0; 3];
+        k[self.m] = t;
+        k[self.v_axis] = v;
+        k[self.r] = self.r_u * u + self.r_t * t;
+        k
+    }
+}
+
+/// The lines of the nine odd directions, `LINES[i / 2]` for direction i.
+const LINES: [Lines; Q / 2] = {
+    let mut i = 0;
+    let mut out = [const {
+        Lines {
+            m: 0,
+            v_axis: 0,
+            r: 0,
+            r_u: 0,
+            r_t: 0,
+            step: 0,
+            mu: [0.0; 3],
+        }
+    }; Q / 2];
+    while i < Q / 2 {
+        out[i] = Lines::along(C[2 * i + 1]);
+        i += 1;
+    }
+    out
+};
+
+/// floor and ceil as integers, saturating; without SSE4.1 (the baseline target) `f64::floor`
+/// is a library call, a tenth of the line scan's time.
+fn floor_int(x: f64) -> i64 {
+    let t = x as i64;
+    if (t as f64) > x { t - 1 } else { t }
+}
+
+fn ceil_int(x: f64) -> i64 {
+    let t = x as i64;
+    if (t as f64) < x { t + 1 } else { t }
+}
+
+/// Appends the crossings of every link near triangle `t` of body `body`: exactly those of
+/// [`triangle_crossings`], in the same order.
+///
+/// Why the visited segments include every crossing one: a segment the full scan keeps has a plane
+/// side change and a crossing point x whose barycentric weights are at least -1e-9, so x lies
+/// within 3e-9 times the longest edge of the triangle (plus rounding, for a triangle above
+/// [`MIN_ALTITUDE`]). With the margin `eps` = 1e-6 (1 + longest edge) the segment therefore
+/// passes within `eps` of the triangle: its line's shadow lies within sqrt(2) `eps` of the
+/// triangle's shadow (the map to (u, v) stretches by sqrt(2) at most), which the edge test below
+/// allows for with 2 `eps`, and the segment comes within `eps` of the plane, which bounds t. The
+/// tests here are computed differently from the full scan's (incrementally), which only moves
+/// them by rounding, some 1e-13 against a margin of 1e-6.
+pub fn triangle_crossings_by_lines(
+    layout: &Layout,
+    body: u32,
+    t: &Triangle,
+    scratch: &mut LineScratch,
+    out: &mut Vec<Crossing>,
+) {
+    if t.is_degenerate() {
+        return;
+    }
+    let longest = [t.p[1] - t.p[0], t.p[2] - t.p[1], t.p[0] - t.p[2]]
+        .iter()
+        .map(|e| e.length())
+        .fold(0.0, f64::max);
+    let area2 = t.normal.length();
+    if area2 < MIN_ALTITUDE * longest * longest {
+        triangle_crossings(layout, body, t, &mut scratch.sides, out);
+        return;
+    }
+    let (first, dims) = scan_box(t);
+    if dims.iter().any(|&d| d < 3) {
+        return;
+    }
+    // The start corners the full scan follows: the inner nodes of its box.
+    let origin = [first.x as i64, first.y as i64, first.z as i64];
+    let lo = [origin[0] + 1, origin[1] + 1, origin[2] + 1];
+    let hi = [
+        origin[0] + dims[0] as i64 - 2,
+        origin[1] + dims[1] as i64 - 2,
+        origin[2] + dims[2] as i64 - 2,
+    ];
+    let eps = 1e-6 * (1.0 + longest);
+    let slab = eps * area2;
+    let reach = area2 * std::f64::consts::SQRT_2;
+    let project = t.projector();
+    let half_cell = DVec3::splat(0.5);
+    let corners = [t.p[0] - half_cell, t.p[1] - half_cell, t.p[2] - half_cell];
+    let n = t.normal;
+    // The plane value at the node centre of corner 0.
+    let h0 = t.plane_value(DVec3::splat(0.5));
+    scratch.found.clear();
+    scratch.order.clear();
+    for (half, lines) in LINES.iter().enumerate() {
+        let i = 2 * half + 1;
+        let s0 = lines.map(corners[0]);
+        let s1 = lines.map(corners[1]);
+        let s2 = lines.map(corners[2]);
+        let e0 = [s1[0] - s0[0], s1[1] - s0[1]];
+        let e1 = [s2[0] - s1[0], s2[1] - s1[1]];
+        let e2 = [s0[0] - s2[0], s0[1] - s2[1]];
+        let area = e0[0] * e1[1] - e0[1] * e1[0];
+        // A shadow of (almost) no area is tested by its box alone: still a superset. Otherwise
+        // each edge as a u + b v + c with (a, b) its inward normal, scaled by the shadow's
+        // orientation; a point within 2 eps of the shadow gives every edge at least
+        // -2 eps |e|, and |e| is at most |e_u| + |e_v|.
+        let flat = area.abs() <= 1e-9 * longest * longest;
+        let sign = area.signum();
+        let edge = |e: [f64; 2], s: [f64; 2]| {
+            let (a, b) = (-e[1] * sign, e[0] * sign);
+            [
+                a,
+                b,
+                2.0 * eps * (e[0].abs() + e[1].abs()) - (a * s[0] + b * s[1]),
+            ]
+        };
+        let edges = [edge(e0, s0), edge(e1, s1), edge(e2, s2)];
+        let (mut u_lo, mut u_hi, mut v_lo, mut v_hi) = (
+            ceil_int(s0[0].min(s1[0]).min(s2[0]) - 2.0 * eps),
+            floor_int(s0[0].max(s1[0]).max(s2[0]) + 2.0 * eps),
+            ceil_int(s0[1].min(s1[1]).min(s2[1]) - 2.0 * eps),
+            floor_int(s0[1].max(s1[1]).max(s2[1]) + 2.0 * eps),
+        );
+        v_lo = v_lo.max(lo[lines.v_axis]);
+        v_hi = v_hi.min(hi[lines.v_axis]);
+        if lines.r_t == 0 {
+            u_lo = u_lo.max(lo[lines.r]);
+            u_hi = u_hi.min(hi[lines.r]);
+        }
+        // Plane value along the lines: h0 + hu u + hv v at t = 0, g per unit t.
+        let (hu, hv) = (n[lines.r] * lines.r_u as f64, n[lines.v_axis]);
+        let g = n[lines.m] + n[lines.r] * lines.r_t as f64;
+        let ci = C[i];
+        let c = DVec3::new(ci[0] as f64, ci[1] as f64, ci[2] as f64);
+        for v in v_lo..v_hi + 1 {
+            for u in u_lo..u_hi + 1 {
+                let (uf, vf) = (u as f64, v as f64);
+                if !flat && edges.iter().any(|[a, b, c]| a * uf + b * vf + c < 0.0) {
+                    continue;
+                }
+                // The box: t within [lo, hi] on axis m, and on axis r for a diagonal.
+                let (mut t_lo, mut t_hi) = (lo[lines.m], hi[lines.m]);
+                if lines.r_t != 0 {
+                    let ku = lines.r_u * u;
+                    let (a, b) = if lines.r_t > 0 {
+                        (lo[lines.r] - ku, hi[lines.r] - ku)
+                    } else {
+                        (ku - hi[lines.r], ku - lo[lines.r])
+                    };
+                    t_lo = t_lo.max(a);
+                    t_hi = t_hi.min(b);
+                }
+                // The segments [t, t + step] along which the plane value comes within `slab`
+                // of zero.
+                let h = h0 + hu * uf + hv * vf;
+                if g == 0.0 {
+                    if h.abs() > slab {
+                        continue;
+                    }
+                } else {
+                    let at = -h / g;
+                    let w = slab / g.abs();
+                    let (a, b) = if lines.step > 0 {
+                        (at - w - 1.0, at + w)
+                    } else {
+                        (at - w, at + w + 1.0)
+                    };
+                    t_lo = ceil_int(a.max(t_lo as f64));
+                    t_hi = floor_int(b.min(t_hi as f64));
+                }
+                for tt in t_lo..t_hi + 1 {
+                    let k = lines.corner(u, v, tt);
+                    let corner = DVec3::new(k[0] as f64, k[1] as f64, k[2] as f64);
+                    let p = corner + DVec3::splat(0.5);
+                    let side0 = t.side(p);
+                    if side0.1.abs() > reach {
+                        continue;
+                    }
+                    let side1 = t.side(p + c);
+                    let before = scratch.found.len();
+                    segment_crossings(
+                        layout,
+                        body,
+                        t,
+                        &project,
+                        corner,
+                        i,
+                        side0,
+                        side1,
+                        &mut scratch.found,
+                    );
+                    // The full scan's order: box nodes x fastest, then the directions, each
+                    // segment's start link before its end link.
+                    let r = |a: usize| (k[a] - origin[a]) as u64;
+                    let node = r(0) + dims[0] as u64 * (r(1) + dims[1] as u64 * r(2));
+                    let segment = node * (Q as u64 / 2) + half as u64;
+                    for j in before..scratch.found.len() {
+                        scratch
+                            .order
+                            .push((2 * segment + (j - before) as u64, j as u32));
+                    }
+                }
+            }
+        }
+    }
+    scratch.order.sort_unstable_by_key(|&(key, _)| key);
+    out.extend(
+        scratch
+            .order
+            .iter()
+            .map(|&(_, j)| scratch.found[j as usize]),
+    );
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A small deterministic generator (splitmix64), so the test needs no dependency.
+    struct Mix(u64);
+    impl Mix {
+        fn next(&mut self) -> f64 {
+            self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+            let mut z = self.0;
+            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+            ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+        }
+        fn unit(&mut self) -> DVec3 {
+            DVec3::new(self.next(), self.next(), self.next()) * 2.0 - DVec3::ONE
+        }
+    }
+
+    /// Every line maps to one point: its corners, a step along c apart, map to its (u, v).
+    #[test]
+    fn each_direction_s_lines_are_parallel_to_it() {
+        for (half, lines) in LINES.iter().enumerate() {
+            let c = C[2 * half + 1].map(i64::from);
+            let k0 = lines.corner(3, -2, 5);
+            let k1 = lines.corner(3, -2, 5 + lines.step);
+            assert_eq!(
+                [0, 1, 2].map(|a| k1[a] - k0[a]),
+                c,
+                "direction {}",
+                2 * half + 1
+            );
+            for k in [k0, k1] {
+                let y = DVec3::new(k[0] as f64, k[1] as f64, k[2] as f64);
+                assert_eq!(lines.map(y), [3.0, -2.0], "direction {}", 2 * half + 1);
+            }
+        }
+    }
+
+    /// The line scan gives exactly the crossings of the full scan, in the same order, on 4,000
+    /// random triangles of the size of surface elements and larger (edges 0.3 to 6 cells): some
+    /// in lattice planes and diagonal planes through lattice nodes (where the plane contains whole
+    /// lattice lines and the symbolic perturbation decides), some with corners on nodes, some
+    /// thin enough to go to the full scan. One segment missed, or one put out of order, fails.
+    #[test]
+    fn the_line_scan_gives_the_full_scan_exactly() {
+        let layout = Layout::new([24, 24, 24], [true, false, true], [[[0.0; 3]; 2]; 3]);
+        let mut rng = Mix(5);
+        let (mut sides, mut scratch) = (Vec::new(), LineScratch::default());
+        let (mut full, mut lines) = (Vec::new(), Vec::new());
+        let mut crossings = 0;
+        for k in 0..4000 {
+            let centre = DVec3::new(12.0, 3.0 + 18.0 * rng.next(), 12.0) + rng.unit() * 4.0;
+            let size = 0.3 + if k % 5 == 0 { 6.0 } else { 1.7 } * rng.next();
+            let mut p = [0, 1, 2].map(|_| centre + rng.unit() * size);
+            match k % 8 {
+                // In a lattice plane through node centres.
+                0 => p.iter_mut().for_each(|c| c.y = 8.5),
+                // In the diagonal plane x - z = const through node centres.
+                1 => p.iter_mut().for_each(|c| c.z = c.x - 3.0),
+                // A corner on a node centre, another on a node's edge.
+                2 => {
+                    p[0] = p[0].floor() + DVec3::splat(0.5);
+                    p[1].x = p[1].x.floor() + 0.5;
+                }
+                // Thin: the third corner almost on the first edge.
+                3 => p[2] = p[0] + (p[1] - p[0]) * rng.next() + rng.unit() * 1e-6,
+                _ => {}
+            }
+            let t = Triangle::new(p, [0, 1, 2]);
+            full.clear();
+            lines.clear();
+            triangle_crossings(&layout, 0, &t, &mut sides, &mut full);
+            triangle_crossings_by_lines(&layout, 0, &t, &mut scratch, &mut lines);
+            assert_eq!(full, lines, "triangle {k}: {p:?}");
+            crossings += full.len();
+        }
+        assert!(crossings > 50_000, "the test saw {crossings} crossings");
+    }
+}
