@@ -138,12 +138,20 @@ const LINES: [Lines; Q / 2] = {
 /// is a library call, a tenth of the line scan's time.
 fn floor_int(x: f64) -> i64 {
     let t = x as i64;
-    if (t as f64) > x { t - 1 } else { t }
+    if (t as f64) > x {
+        t.saturating_sub(1)
+    } else {
+        t
+    }
 }
 
 fn ceil_int(x: f64) -> i64 {
     let t = x as i64;
-    if (t as f64) < x { t + 1 } else { t }
+    if (t as f64) < x {
+        t.saturating_add(1)
+    } else {
+        t
+    }
 }
 
 /// Appends the crossings of every link near triangle `t` of body `body`: exactly those of
@@ -241,8 +249,8 @@ pub fn triangle_crossings_by_lines(
         let g = n[lines.m] + n[lines.r] * lines.r_t as f64;
         let ci = C[i];
         let c = DVec3::new(ci[0] as f64, ci[1] as f64, ci[2] as f64);
-        for v in v_lo..v_hi + 1 {
-            for u in u_lo..u_hi + 1 {
+        for v in v_lo..=v_hi {
+            for u in u_lo..=u_hi {
                 let (uf, vf) = (u as f64, v as f64);
                 if !flat && edges.iter().any(|[a, b, c]| a * uf + b * vf + c < 0.0) {
                     continue;
@@ -274,10 +282,14 @@ pub fn triangle_crossings_by_lines(
                     } else {
                         (at - w, at + w + 1.0)
                     };
-                    t_lo = ceil_int(a.max(t_lo as f64));
-                    t_hi = floor_int(b.min(t_hi as f64));
+                    // Clamped to the box (one past it for an empty range) before the
+                    // conversion: for a plane all but parallel to the lines, -h / g can lie
+                    // far beyond any integer.
+                    let (box_lo, box_hi) = (t_lo as f64, t_hi as f64);
+                    t_lo = ceil_int(a.max(box_lo).min(box_hi + 1.0));
+                    t_hi = floor_int(b.min(box_hi).max(box_lo - 1.0));
                 }
-                for tt in t_lo..t_hi + 1 {
+                for tt in t_lo..=t_hi {
                     let k = lines.corner(u, v, tt);
                     let corner = DVec3::new(k[0] as f64, k[1] as f64, k[2] as f64);
                     let p = corner + DVec3::splat(0.5);
@@ -323,22 +335,8 @@ pub fn triangle_crossings_by_lines(
 
 #[cfg(test)]
 mod tests {
+    use super::super::test_rng::Mix;
     use super::*;
-
-    /// A small deterministic generator (splitmix64), so the test needs no dependency.
-    struct Mix(u64);
-    impl Mix {
-        fn next(&mut self) -> f64 {
-            self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-            let mut z = self.0;
-            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-            ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
-        }
-        fn unit(&mut self) -> DVec3 {
-            DVec3::new(self.next(), self.next(), self.next()) * 2.0 - DVec3::ONE
-        }
-    }
 
     /// Every line maps to one point: its corners, a step along c apart, map to its (u, v).
     #[test]
@@ -358,6 +356,31 @@ mod tests {
                 assert_eq!(lines.map(y), [3.0, -2.0], "direction {}", 2 * half + 1);
             }
         }
+    }
+
+    /// A face of a cilium tilted 45 degrees whose normal has a z component of 1.6e-30 (rounding):
+    /// along z the plane value changes by that per cell, so the t where it vanishes lies some
+    /// 1e29 cells away, beyond every integer. The scan must neither overflow there nor differ
+    /// from the full scan (the stability test's Sp = 3, A = 5 beat met this face).
+    #[test]
+    fn a_plane_all_but_parallel_to_a_lattice_line_is_scanned_like_the_full_scan() {
+        let layout = Layout::new([24, 24, 24], [true, false, true], [[[0.0; 3]; 2]; 3]);
+        let p = [
+            DVec3::new(14.242640687119284, 7.071067811865475, 8.666666666666668),
+            DVec3::new(14.242640687119286, 7.071067811865476, 10.0),
+            DVec3::new(15.185449728701347, 8.013876853447538, 10.0),
+        ];
+        let t = Triangle::new(p, [0, 1, 2]);
+        assert!(
+            t.normal.z != 0.0 && t.normal.z.abs() < 1e-20,
+            "{:?}",
+            t.normal
+        );
+        let (mut full, mut lines) = (Vec::new(), Vec::new());
+        triangle_crossings(&layout, 0, &t, &mut Vec::new(), &mut full);
+        triangle_crossings_by_lines(&layout, 0, &t, &mut LineScratch::default(), &mut lines);
+        assert!(!full.is_empty());
+        assert_eq!(full, lines);
     }
 
     /// The line scan gives exactly the crossings of the full scan, in the same order, on 4,000

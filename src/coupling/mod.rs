@@ -35,6 +35,31 @@ pub mod geometry;
 pub mod line_scan;
 pub mod surface_links;
 
+/// Random geometry for the coupling's unit tests.
+#[cfg(test)]
+mod test_rng {
+    use glam::DVec3;
+
+    /// A small deterministic generator (splitmix64), so the tests need no dependency.
+    pub struct Mix(pub u64);
+
+    impl Mix {
+        /// Uniform in [0, 1).
+        pub fn next(&mut self) -> f64 {
+            self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+            let mut z = self.0;
+            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+            ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+        }
+
+        /// Uniform in the cube [-1, 1)^3.
+        pub fn unit(&mut self) -> DVec3 {
+            DVec3::new(self.next(), self.next(), self.next()) * 2.0 - DVec3::ONE
+        }
+    }
+}
+
 use crate::fluid::links::{Layout, StaticWalls};
 use crate::fluid::{COVERED, Grid, Link, NO_UPSTREAM, NodeChange, UNCOVERED};
 use crate::lattice::C;

@@ -295,19 +295,8 @@ fn prefetch(slot: &Slot) {
 
 #[cfg(test)]
 mod tests {
+    use super::super::test_rng::Mix;
     use super::*;
-
-    /// A small deterministic generator (splitmix64), so the test needs no dependency.
-    struct Mix(u64);
-    impl Mix {
-        fn next(&mut self) -> f64 {
-            self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-            let mut z = self.0;
-            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-            ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
-        }
-    }
 
     /// The table keeps, per key, the nearest crossing (the first of equally near ones), lists the
     /// keys in the order they were first seen, and answers `contains` for exactly those keys:
