@@ -7,7 +7,7 @@
 //! each line only the segments that come near the triangle's plane. Those segments are a superset,
 //! by a margin far above rounding, of every segment the full scan finds crossing the triangle;
 //! each is then tested with the full scan's own predicates in the same arithmetic
-//! ([`segment_crossings`]), and the crossings are put in the full scan's order, so the two give the
+//! (`segment_crossings`), and the crossings are put in the full scan's order, so the two give the
 //! same list bit for bit (tested below on random triangles). A triangle too thin for that margin
 //! argument is handed to the full scan. This file decides which segments to test, nothing else.
 
@@ -35,7 +35,7 @@ const MIN_ALTITUDE: f64 = 1e-4;
 /// The lattice lines along one odd direction c, in corner coordinates (a node's centre is its
 /// corner + 1/2). A line is named by two integers (u, v) and its corners by an integer t:
 /// `k[m] = t`, `k[v_axis] = v`, `k[r] = r_u u + r_t t`, and the segment from corner t along c
-/// ends at corner `t + step`. The map y -> (mu . y, y[v_axis]) sends every point of a line to
+/// ends at corner `t + step`. The map `y -> (mu . y, y[v_axis])` sends every point of a line to
 /// its (u, v) (for node centres, plus the image of the half-cell offset).
 struct Lines {
     m: usize,
@@ -49,8 +49,8 @@ struct Lines {
 
 impl Lines {
     /// The lines along `c`, which has one or two non-zero components (a moving D3Q19 direction):
-    /// along an axis a, t counts k[a] and (u, v) are the next two axes; along a diagonal of axes
-    /// a < b, t counts k[b], v is the third axis and u = c_a k[a] - c_b k[b].
+    /// along an axis a, t counts `k[a]` and (u, v) are the next two axes; along a diagonal of
+    /// axes a < b, t counts `k[b]`, v is the third axis and `u = c_a k[a] - c_b k[b]`.
     const fn along(c: [i32; 3]) -> Self {
         let c = [c[0] as i64, c[1] as i64, c[2] as i64];
         let a = if c[0] != 0 {
@@ -160,7 +160,7 @@ fn ceil_int(x: f64) -> i64 {
 /// Why the visited segments include every crossing one: a segment the full scan keeps has a plane
 /// side change and a crossing point x whose barycentric weights are at least -1e-9, so x lies
 /// within 3e-9 times the longest edge of the triangle (plus rounding, for a triangle above
-/// [`MIN_ALTITUDE`]). With the margin `eps` = 1e-6 (1 + longest edge) the segment therefore
+/// `MIN_ALTITUDE`). With the margin `eps` = 1e-6 (1 + longest edge) the segment therefore
 /// passes within `eps` of the triangle: its line's shadow lies within sqrt(2) `eps` of the
 /// triangle's shadow (the map to (u, v) stretches by sqrt(2) at most), which the edge test below
 /// allows for with 2 `eps`, and the segment comes within `eps` of the plane, which bounds t. The

@@ -4,7 +4,10 @@
 //! ([`Triangle::outside`]); a link [p, p + c_i] between nodes on opposite sides crosses the plane
 //! at q = d(p) / (d(p) - d(p + c_i)), and crosses the triangle if that point's barycentric weights
 //! are inside it. The cost is the number of triangles times the nodes near each, never the grid.
-//! Every crossing, entering the body or leaving it, is kept per (start cell, direction) with the
+//! That full scan ([`triangle_crossings`]) is the definition; the coupling runs the line scan of
+//! `line_scan.rs`, which tests only the segments near each triangle with the same predicates
+//! (`segment_crossings`) and gives the same crossings in the same order, and falls back to the
+//! full scan for thin triangles. Every crossing, entering the body or leaving it, is kept per (start cell, direction) with the
 //! smallest q: where triangles share an edge, or a cilium's foot meets the wall, the nearest
 //! crossing is the link's. The crossings are merged in triangle order, so the link list is the
 //! same on every run of the same geometry. A crossing that enters a body from a fluid cell becomes
@@ -113,7 +116,8 @@ pub(super) fn segment_crossings(
     }
 }
 
-/// Appends the crossings of every link near triangle `t` of body `body`. `sides` is scratch.
+/// Appends the crossings of every link near triangle `t` of body `body`, visiting every node of
+/// its box: the reference the line scan is tested against, and its fallback. `sides` is scratch.
 pub fn triangle_crossings(
     layout: &Layout,
     body: u32,
