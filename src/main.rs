@@ -5,7 +5,7 @@
 
 use anyhow::{Context, Result, bail};
 use ciliasim::fluid::Fields;
-use ciliasim::output::Checkpoint;
+use ciliasim::output::CheckpointOut;
 use ciliasim::scene::plan::BackendChoice;
 use ciliasim::scene::{Plan, SceneSource};
 use ciliasim::sim::measure::{Measurements, StepRecords};
@@ -416,7 +416,7 @@ fn check(scene: Option<PathBuf>) -> Result<()> {
     print_scales(&plan);
     let m = plan.memory;
     println!(
-        "memory     about {} MiB (fluid {}, checkpoint copy {}, links {}, bodies {})",
+        "memory     about {} MiB (fluid {}, checkpoint buffers {}, links {}, bodies {})",
         m.total() >> 20,
         m.fluid >> 20,
         m.checkpoint >> 20,
@@ -997,9 +997,9 @@ fn run(args: RunArgs) -> Result<()> {
         );
     }
     if let Some(path) = &resume {
-        let ck = ciliasim::output::read_checkpoint(path, &sim.checkpoint_layout(&src.text))
+        let ck = ciliasim::output::open_checkpoint(path, &sim.checkpoint_layout(&src.text))
             .with_context(|| format!("reading checkpoint {}", path.display()))?;
-        sim.restore(&ck, &src.text)
+        sim.restore_from(&ck)
             .with_context(|| format!("resuming from {}", path.display()))?;
         if out.is_none() {
             let stem = plan
@@ -1195,7 +1195,7 @@ impl RunSink for RunOutput<'_> {
         Ok(self.rec.meshes(sim)?)
     }
 
-    fn checkpoint(&mut self, ck: &Checkpoint) -> Result<(), SinkError> {
+    fn checkpoint(&mut self, ck: &mut CheckpointOut) -> Result<(), SinkError> {
         Ok(self.rec.checkpoint(&self.plan.checkpoint_file(), ck)?)
     }
 }
@@ -1278,9 +1278,9 @@ mod output {
         }
 
         /// Writes a checkpoint, under the same lock as the records.
-        pub fn checkpoint(&mut self, path: &std::path::Path, ck: &Checkpoint) -> Result<()> {
+        pub fn checkpoint(&mut self, path: &std::path::Path, ck: &mut CheckpointOut) -> Result<()> {
             let _guard = lock(&self.recorder);
-            ciliasim::output::write_checkpoint(path, ck)?;
+            ciliasim::output::write_checkpoint_out(path, ck)?;
             Ok(())
         }
 

@@ -3,9 +3,11 @@
 #![cfg(feature = "hdf5")]
 
 use anyhow::{Context, Result};
+use ciliasim::fluid::DirectionValues;
 use ciliasim::output::{
-    Checkpoint, CheckpointLayout, Diagnostics, FieldGeometry, OutputError, Recorder, RunMetadata,
-    read_checkpoint, write_checkpoint,
+    Checkpoint, CheckpointLayout, CheckpointOut, Diagnostics, FieldGeometry, OutputError,
+    PopulationSource, Recorder, RunMetadata, read_checkpoint, write_checkpoint,
+    write_checkpoint_out,
 };
 use hdf5::types::VarLenUnicode;
 
@@ -319,6 +321,110 @@ fn checkpoints_round_trip_and_replace_the_previous_one_whole() -> Result<()> {
         .err()
         .context("a results file is not a checkpoint")?;
     assert!(matches!(err, OutputError::NotACheckpoint { .. }), "{err}");
+    Ok(())
+}
+
+/// A population source that hands over directions of `cells` values until it fails in the way
+/// its fault says.
+struct Faulty {
+    cells: usize,
+    fault: Fault,
+}
+
+#[derive(Clone, Copy, Debug)]
+enum Fault {
+    /// The source itself fails at this direction (a device lost while reading back).
+    ErrsAt(usize),
+    /// This direction comes one value short.
+    ShortAt(usize),
+    /// Only this many directions come at all.
+    Stops(usize),
+    /// A direction comes twice.
+    Repeats(usize),
+}
+
+impl PopulationSource for Faulty {
+    fn directions(&self) -> usize {
+        19
+    }
+
+    fn each_direction(
+        &mut self,
+        take: &mut dyn FnMut(usize, DirectionValues<'_>) -> Result<(), OutputError>,
+    ) -> Result<(), OutputError> {
+        let values = vec![1.0e-3_f32; self.cells];
+        for i in 0..19 {
+            match self.fault {
+                Fault::ErrsAt(k) if i == k => {
+                    return Err(OutputError::Populations {
+                        reason: "the device was lost".into(),
+                    });
+                }
+                Fault::ShortAt(k) if i == k => take(i, DirectionValues::F32(&values[1..]))?,
+                Fault::Stops(k) if i == k => return Ok(()),
+                Fault::Repeats(k) if i == k => {
+                    take(i, DirectionValues::F32(&values))?;
+                    take(i, DirectionValues::F32(&values))?;
+                }
+                _ => take(i, DirectionValues::F32(&values))?,
+            }
+        }
+        Ok(())
+    }
+}
+
+/// A checkpoint whose populations fail on the way (the source errs part way, hands over a
+/// direction one value short, too few directions, or one twice) is not kept: the error says
+/// which, no partial file is left behind, and the checkpoint already at the path is untouched.
+#[test]
+fn a_checkpoint_whose_populations_fail_on_the_way_leaves_the_previous_one_whole() -> Result<()> {
+    let dir = tempfile::tempdir()?;
+    let path = dir.path().join("restart.h5");
+    let cells = GEOMETRY.cells();
+    let good = Checkpoint {
+        step: 10,
+        time: 10.0,
+        size: GEOMETRY.size,
+        populations: vec![2.0e-3_f32; 19 * cells].into(),
+        arrays: Default::default(),
+        scene_text: "[domain]\n".into(),
+    };
+    let layout = CheckpointLayout {
+        size: GEOMETRY.size,
+        directions: 19,
+        scene_text: good.scene_text.clone(),
+        max_step: 100,
+        population_bound: 1.0,
+        f32_populations: true,
+        ..Default::default()
+    };
+    write_checkpoint(&path, &good)?;
+    for (fault, says) in [
+        (Fault::ErrsAt(7), "the device was lost"),
+        (Fault::ShortAt(4), "direction 4 of /populations"),
+        (Fault::Stops(18), "directions handed over"),
+        (Fault::Repeats(2), "direction 2 of /populations"),
+    ] {
+        let err = write_checkpoint_out(
+            &path,
+            &mut CheckpointOut {
+                step: 20,
+                time: 20.0,
+                size: GEOMETRY.size,
+                populations: &mut Faulty { cells, fault },
+                arrays: Default::default(),
+                scene_text: &good.scene_text,
+            },
+        )
+        .err()
+        .with_context(|| format!("{fault:?} should fail"))?;
+        assert!(err.to_string().contains(says), "{fault:?}: {err}");
+        assert!(
+            !dir.path().join("restart.h5.partial").exists(),
+            "{fault:?}: the partial file is removed"
+        );
+        assert_eq!(read_checkpoint(&path, &layout)?, good, "{fault:?}");
+    }
     Ok(())
 }
 

@@ -123,19 +123,20 @@ fn a_domain_larger_than_memory_is_refused_before_allocating() {
 }
 
 /// A GPU run keeps its populations on the device: its host estimate counts the masks and the
-/// field read-backs (54 bytes a cell) and the population read-back in f32 with its f32 staging
-/// (19 x 8 bytes), not two lattices. The same scene on the CPU counts two lattices at its
-/// precision and the fields (2 x 19 x 8 + 65 bytes a cell in f64) and the checkpoint copy at its
-/// precision (19 x 8 in f64, 19 x 4 in f32).
+/// field read-backs (54 bytes a cell) and what one direction of populations passes through on
+/// its way to or from a checkpoint (16 bytes a cell), not two lattices. The same scene on the
+/// CPU counts two lattices at its precision and the fields (2 x 19 x 8 + 65 bytes a cell in f64)
+/// and one direction read from a checkpoint at its precision (8 in f64, 4 in f32): checkpoints
+/// pass one direction at a time, without a copy of the lattice.
 #[test]
 fn a_gpu_run_is_planned_with_the_host_memory_it_needs() {
     let gpu = plan(&format!("{GOOD}\n[run]\nbackend = \"gpu\"\n")).expect("valid");
     let cpu = plan(&format!("{GOOD}\n[run]\nbackend = \"cpu\"\n")).expect("valid");
     let cells = gpu.layout.grid.cells() as u64;
     assert_eq!(gpu.memory.fluid, cells * 54);
-    assert_eq!(gpu.memory.checkpoint, cells * 19 * 8);
+    assert_eq!(gpu.memory.checkpoint, cells * 16);
     assert_eq!(cpu.memory.fluid, cells * (2 * 19 * 8 + 65));
-    assert_eq!(cpu.memory.checkpoint, cells * 19 * 8);
+    assert_eq!(cpu.memory.checkpoint, cells * 8);
     let cpu32 = plan(&format!(
         "{}\n[run]\nbackend = \"cpu\"\n",
         GOOD.replace(
@@ -145,7 +146,7 @@ fn a_gpu_run_is_planned_with_the_host_memory_it_needs() {
     ))
     .expect("valid");
     assert_eq!(cpu32.memory.fluid, cells * (2 * 19 * 4 + 65));
-    assert_eq!(cpu32.memory.checkpoint, cells * 19 * 4);
+    assert_eq!(cpu32.memory.checkpoint, cells * 4);
     assert_eq!(gpu.memory.links, cpu.memory.links);
     // Switching backends on the command line re-estimates the fluid's share alone.
     use ciliasim::scene::plan::BackendChoice;

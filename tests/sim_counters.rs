@@ -8,7 +8,7 @@ mod gpu_support;
 
 use ciliasim::fluid::Fields;
 use ciliasim::fluid::counting::{CallCounts, CountSnapshot, CountingFluid};
-use ciliasim::output::Checkpoint;
+use ciliasim::output::CheckpointOut;
 use ciliasim::scene::plan::BackendChoice;
 use ciliasim::scene::{Plan, SceneSource};
 use ciliasim::sim::measure::{Measurements, PlaneRecord, SampleCounts, StepRecords};
@@ -84,7 +84,7 @@ impl RunSink for Tally {
         self.meshes += 1;
         Ok(())
     }
-    fn checkpoint(&mut self, _: &Checkpoint) -> Result<(), SinkError> {
+    fn checkpoint(&mut self, _: &mut CheckpointOut) -> Result<(), SinkError> {
         self.checkpoints += 1;
         Ok(())
     }

@@ -163,6 +163,20 @@ impl FluidSolver for CountingFluid {
         bump(&self.counts.set_populations);
         self.inner.set_stored_populations(g)
     }
+    fn visit_directions(
+        &mut self,
+        visit: &mut dyn FnMut(usize, super::DirectionValues<'_>) -> std::ops::ControlFlow<()>,
+    ) -> Result<(), FluidError> {
+        bump(&self.counts.populations);
+        self.inner.visit_directions(visit)
+    }
+    fn load_directions(
+        &mut self,
+        fill: &mut dyn FnMut(usize, super::DirectionSlot<'_>) -> std::ops::ControlFlow<()>,
+    ) -> Result<(), FluidError> {
+        bump(&self.counts.set_populations);
+        self.inner.load_directions(fill)
+    }
     fn population_outside(&mut self, bound: f64) -> Result<Option<(usize, f64)>, FluidError> {
         bump(&self.counts.populations);
         self.inner.population_outside(bound)

@@ -36,9 +36,10 @@ pub mod links;
 pub mod populations;
 
 pub use collision::{Collision, Relaxation};
-pub use populations::Populations;
+pub use populations::{DirectionSlot, DirectionValues, Populations};
 
 use crate::lattice::Q;
+use std::ops::ControlFlow;
 
 /// Dimensions of a lattice, including any solid layers that hold wall links.
 /// Cell (x, y, z) has linear index x + nx (y + ny z); populations are stored structure-of-arrays,
@@ -370,11 +371,39 @@ pub trait FluidSolver {
             }
         }
     }
+    /// Hands `visit` the population deviations of each direction in turn (i = 0, 1, ..., 18, in
+    /// the cell order of [`FluidSolver::populations`]) in the precision the backend stores them
+    /// in, until it breaks: a checkpoint is written from them without a copy of the whole lattice
+    /// on the host. The CPU lends its lattice in place; the GPU reads one direction at a time
+    /// through its staging buffer.
+    fn visit_directions(
+        &mut self,
+        visit: &mut dyn FnMut(usize, DirectionValues<'_>) -> ControlFlow<()>,
+    ) -> Result<(), FluidError>;
+    /// Overwrites the population deviations direction by direction: `fill(i, slot)` writes
+    /// direction i (in the layout of [`FluidSolver::visit_directions`]) into `slot`, for i = 0,
+    /// 1, ..., 18, until it breaks. The CPU lends its lattice in place; the GPU holds one device
+    /// buffer's stored bytes at a time. A fill that breaks off leaves the lattice partly
+    /// overwritten, for the caller to discard.
+    fn load_directions(
+        &mut self,
+        fill: &mut dyn FnMut(usize, DirectionSlot<'_>) -> ControlFlow<()>,
+    ) -> Result<(), FluidError>;
     /// The first population deviation (index in the layout of [`FluidSolver::populations`], and
     /// value) that is not finite or exceeds `bound` in magnitude: the whole-state check of a
-    /// run's last step. A backend that holds its lattice on the host searches it in place.
+    /// run's last step, searched direction by direction ([`FluidSolver::visit_directions`]), so
+    /// that no copy of the whole lattice is made.
     fn population_outside(&mut self, bound: f64) -> Result<Option<(usize, f64)>, FluidError> {
-        Ok(self.stored_populations()?.first_outside(bound))
+        let cells = self.grid().cells();
+        let mut found = None;
+        self.visit_directions(&mut |i, values| match values.first_outside(bound) {
+            Some((c, g)) => {
+                found = Some((i * cells + c, g));
+                ControlFlow::Break(())
+            }
+            None => ControlFlow::Continue(()),
+        })?;
+        Ok(found)
     }
     /// Sets every fluid cell to the equilibrium of the rest density moving at `u` (the initial
     /// flow of a scene), without the host holding all populations at once where the backend

@@ -75,6 +75,77 @@ impl Populations {
     }
 }
 
+/// One direction's population deviations (every cell, in the lattice's cell order), in the
+/// precision the backend stores them in: what a checkpoint is written from one direction at a
+/// time, so that no copy of the whole lattice is made on the host.
+#[derive(Clone, Copy, Debug)]
+pub enum DirectionValues<'a> {
+    F64(&'a [f64]),
+    F32(&'a [f32]),
+}
+
+impl DirectionValues<'_> {
+    pub fn len(&self) -> usize {
+        match self {
+            Self::F64(v) => v.len(),
+            Self::F32(v) => v.len(),
+        }
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The first value (index in the direction, and value) that is not finite or whose
+    /// magnitude exceeds `bound`.
+    pub fn first_outside(&self, bound: f64) -> Option<(usize, f64)> {
+        match self {
+            Self::F64(v) => first_outside(v, bound),
+            Self::F32(v) => first_outside(v, bound),
+        }
+    }
+}
+
+/// Room for one direction's population deviations, in the precision the backend stores them in,
+/// for a reader to fill (a checkpoint restored one direction at a time).
+#[derive(Debug)]
+pub enum DirectionSlot<'a> {
+    F64(&'a mut [f64]),
+    F32(&'a mut [f32]),
+}
+
+impl DirectionSlot<'_> {
+    pub fn len(&self) -> usize {
+        match self {
+            Self::F64(v) => v.len(),
+            Self::F32(v) => v.len(),
+        }
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The values as they are now, for checking what a reader put there.
+    pub fn values(&self) -> DirectionValues<'_> {
+        match self {
+            Self::F64(v) => DirectionValues::F64(v),
+            Self::F32(v) => DirectionValues::F32(v),
+        }
+    }
+}
+
+impl Populations {
+    /// Direction `i` of a copy of `cells` cells a direction.
+    pub fn direction(&self, i: usize, cells: usize) -> DirectionValues<'_> {
+        let r = i * cells..(i + 1) * cells;
+        match self {
+            Self::F64(v) => DirectionValues::F64(&v[r]),
+            Self::F32(v) => DirectionValues::F32(&v[r]),
+        }
+    }
+}
+
 /// A value that widens to f64 exactly: the precisions populations are stored in.
 pub trait Widen: Copy + Send + Sync {
     fn widen(self) -> f64;

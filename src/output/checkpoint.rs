@@ -32,8 +32,9 @@ use hdf5::types::VarLenUnicode;
 use hdf5::{File, FileBuilder, H5Type};
 
 use super::digest::{Digest, digest};
-use super::{Checkpoint, CheckpointLayout, OutputError};
-use crate::fluid::Populations;
+use super::{Checkpoint, CheckpointLayout, CheckpointOut, HeldPopulations, OutputError};
+use crate::fluid::{DirectionSlot, DirectionValues, Populations};
+use ndarray::ArrayView3;
 
 const FORMAT: &str = "ciliasim-checkpoint";
 const FORMAT_VERSION: u32 = 2;
@@ -73,12 +74,49 @@ pub fn write_checkpoint(path: &Path, checkpoint: &Checkpoint) -> Result<(), Outp
             got: checkpoint.populations.len(),
         });
     }
-    let q = checkpoint.populations.len() / cells;
+    let mut held = HeldPopulations {
+        populations: &checkpoint.populations,
+        cells,
+    };
+    write_checkpoint_out(
+        path,
+        &mut CheckpointOut {
+            step: checkpoint.step,
+            time: checkpoint.time,
+            size: checkpoint.size,
+            populations: &mut held,
+            arrays: checkpoint.arrays.clone(),
+            scene_text: &checkpoint.scene_text,
+        },
+    )
+}
+
+/// [`write_checkpoint`] with the populations streamed from their source one direction at a
+/// time, each written into its slab of `/populations` as it comes: the file is the same, and
+/// the host holds no copy of the lattice.
+pub fn write_checkpoint_out(
+    path: &Path,
+    checkpoint: &mut CheckpointOut,
+) -> Result<(), OutputError> {
+    let cells = checkpoint
+        .size
+        .iter()
+        .try_fold(1usize, |p, &n| p.checked_mul(n))
+        .unwrap_or(0);
+    let q = checkpoint.populations.directions();
+    let values = cells
+        .checked_mul(q)
+        .filter(|&v| v > 0)
+        .ok_or_else(|| OutputError::Length {
+            path: path.to_path_buf(),
+            object: "/populations (a whole number of directions times the cells)".into(),
+            expected: cells.max(1) * 19,
+            got: 0,
+        })?;
     let mut partial = path.as_os_str().to_owned();
     partial.push(".partial");
     let partial = PathBuf::from(partial);
-    let values =
-        checkpoint.populations.len() + checkpoint.arrays.values().map(Vec::len).sum::<usize>();
+    let values = values + checkpoint.arrays.values().map(Vec::len).sum::<usize>();
     super::ensure_space(
         &partial,
         "the checkpoint",
@@ -86,7 +124,7 @@ pub fn write_checkpoint(path: &Path, checkpoint: &Checkpoint) -> Result<(), Outp
             .saturating_add(checkpoint.scene_text.len() as u64)
             .saturating_add(OVERHEAD_BYTES),
     )?;
-    let result = write_hdf5(&partial, path, checkpoint, q).and_then(|()| seal(&partial));
+    let result = write_hdf5(&partial, path, checkpoint, q, cells).and_then(|()| seal(&partial));
     if let Err(e) = result {
         // A partial checkpoint is of no use and may fill the disk that made the write fail.
         let _ = std::fs::remove_file(&partial);
@@ -102,8 +140,9 @@ pub fn write_checkpoint(path: &Path, checkpoint: &Checkpoint) -> Result<(), Outp
 fn write_hdf5(
     partial: &Path,
     path: &Path,
-    checkpoint: &Checkpoint,
+    checkpoint: &mut CheckpointOut,
     q: usize,
+    cells: usize,
 ) -> Result<(), OutputError> {
     let write_err = |object: &str| {
         let partial = partial.to_path_buf();
@@ -128,10 +167,7 @@ fn write_hdf5(
             action: "create",
             source,
         })?;
-    for (name, value) in [
-        ("format", FORMAT),
-        ("scene_text", checkpoint.scene_text.as_str()),
-    ] {
+    for (name, value) in [("format", FORMAT), ("scene_text", checkpoint.scene_text)] {
         let v = text(value, name)?;
         file.new_attr::<VarLenUnicode>()
             .create(name)
@@ -161,15 +197,46 @@ fn write_hdf5(
         .and_then(|a| a.write_raw(&checkpoint.size.map(|n| n as u64)))
         .map_err(write_err("size"))?;
     let [nx, ny, nz] = checkpoint.size;
-    // Stored as f64 whatever the run's precision; HDF5 widens f32 values exactly.
-    file.new_dataset::<f64>()
+    // Stored as f64 whatever the run's precision; HDF5 widens f32 values exactly. One direction
+    // at a time, each into its slab (i, .., .., ..).
+    let populations = file
+        .new_dataset::<f64>()
         .shape([q, nz, ny, nx])
         .create("populations")
-        .and_then(|d| match &checkpoint.populations {
-            Populations::F64(v) => d.write_raw(v),
-            Populations::F32(v) => d.write_raw(v),
-        })
         .map_err(write_err("/populations"))?;
+    let mut written = 0;
+    checkpoint.populations.each_direction(&mut |i, values| {
+        if i != written || i >= q || values.len() != cells {
+            return Err(OutputError::Length {
+                path: path.to_path_buf(),
+                object: format!(
+                    "direction {i} of /populations (directions in order, one value a cell)"
+                ),
+                expected: cells,
+                got: values.len(),
+            });
+        }
+        let slab = (i, .., .., ..);
+        match values {
+            DirectionValues::F64(v) => ArrayView3::from_shape((nz, ny, nx), v)
+                .map_err(|e| hdf5::Error::from(e.to_string()))
+                .and_then(|a| populations.write_slice(a, slab)),
+            DirectionValues::F32(v) => ArrayView3::from_shape((nz, ny, nx), v)
+                .map_err(|e| hdf5::Error::from(e.to_string()))
+                .and_then(|a| populations.write_slice(a, slab)),
+        }
+        .map_err(write_err(&format!("direction {i} of /populations")))?;
+        written += 1;
+        Ok(())
+    })?;
+    if written != q {
+        return Err(OutputError::Length {
+            path: path.to_path_buf(),
+            object: "/populations (directions handed over)".into(),
+            expected: q,
+            got: written,
+        });
+    }
     if !checkpoint.arrays.is_empty() {
         let arrays = file.create_group("arrays").map_err(write_err("/arrays"))?;
         for (name, values) in &checkpoint.arrays {
@@ -356,6 +423,113 @@ pub fn read_checkpoint(
     path: &Path,
     expected: &CheckpointLayout,
 ) -> Result<Checkpoint, OutputError> {
+    let open = open_checkpoint(path, expected)?;
+    let [nx, ny, nz] = expected.size;
+    let cells = nx * ny * nz;
+    let mut populations = if expected.f32_populations {
+        Populations::F32(vec![0.0; expected.directions * cells])
+    } else {
+        Populations::F64(vec![0.0; expected.directions * cells])
+    };
+    for i in 0..expected.directions {
+        let r = i * cells..(i + 1) * cells;
+        let slot = match &mut populations {
+            Populations::F32(v) => DirectionSlot::F32(&mut v[r]),
+            Populations::F64(v) => DirectionSlot::F64(&mut v[r]),
+        };
+        open.read_direction(i, slot)?;
+    }
+    Ok(Checkpoint {
+        step: open.step,
+        time: open.time,
+        size: expected.size,
+        populations,
+        arrays: open.arrays,
+        scene_text: expected.scene_text.clone(),
+    })
+}
+
+/// A checkpoint opened for a run by [`open_checkpoint`]: its raw bytes, attributes and body
+/// arrays read and checked against the run, its populations left in the file for
+/// [`OpenCheckpoint::read_direction`] to read one direction at a time, so that a run resumes
+/// without a host copy of the whole lattice.
+pub struct OpenCheckpoint {
+    pub step: u64,
+    pub time: f64,
+    /// The body arrays by name, checked finite.
+    pub arrays: BTreeMap<String, Vec<f64>>,
+    path: PathBuf,
+    populations: hdf5::Dataset,
+    /// Kept open for as long as the dataset is read.
+    _file: File,
+    directions: usize,
+    bound: f64,
+    cells: usize,
+}
+
+impl OpenCheckpoint {
+    /// Reads direction `i` of the populations into `slot` (HDF5 rounds the stored f64 to
+    /// nearest for an f32 slot, as the backend would) and checks every value finite and within
+    /// the layout's population bound. A value outside leaves `slot` partly overwritten.
+    pub fn read_direction(&self, i: usize, slot: DirectionSlot<'_>) -> Result<(), OutputError> {
+        if i >= self.directions || slot.len() != self.cells {
+            return Err(OutputError::Length {
+                path: self.path.clone(),
+                object: format!(
+                    "direction {i} of /populations ({} directions)",
+                    self.directions
+                ),
+                expected: self.cells,
+                got: slot.len(),
+            });
+        }
+        let read_err = |source| OutputError::Read {
+            path: self.path.clone(),
+            object: format!("direction {i} of /populations"),
+            source,
+        };
+        let slab = (i, .., .., ..);
+        let mut slot = slot;
+        match &mut slot {
+            DirectionSlot::F32(v) => {
+                let a: ndarray::Array3<f32> =
+                    self.populations.read_slice(slab).map_err(read_err)?;
+                copy_standard(&a, v);
+            }
+            DirectionSlot::F64(v) => {
+                let a: ndarray::Array3<f64> =
+                    self.populations.read_slice(slab).map_err(read_err)?;
+                copy_standard(&a, v);
+            }
+        }
+        let bound = self.bound;
+        if let Some((c, g)) = slot.values().first_outside(bound) {
+            return Err(OutputError::Mismatch {
+                path: self.path.clone(),
+                reason: format!(
+                    "population {i} of cell {c} is {g:e}, beyond the bound {bound:e} of a stable state"
+                ),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// Copies a read slab, which HDF5 hands back in C order, into `out` of the same length.
+fn copy_standard<T: Copy>(a: &ndarray::Array3<T>, out: &mut [T]) {
+    let values = a
+        .as_slice()
+        .expect("a slab read from HDF5 is in standard (C) order");
+    out.copy_from_slice(values);
+}
+
+/// Opens a checkpoint written by [`write_checkpoint`] for a run of layout `expected`: refuses a
+/// damaged file before HDF5 opens it, and checks everything in it against `expected` except the
+/// population values, which [`OpenCheckpoint::read_direction`] checks as it reads them.
+pub fn open_checkpoint(
+    path: &Path,
+    expected: &CheckpointLayout,
+) -> Result<OpenCheckpoint, OutputError> {
     verify_raw(path, expected)?;
     let file = File::open(path).map_err(|source| OutputError::Open {
         path: path.to_path_buf(),
@@ -452,20 +626,6 @@ pub fn read_checkpoint(
         f64::type_descriptor(),
         &[expected.directions, nz, ny, nx],
     )?;
-    let populations = if expected.f32_populations {
-        Populations::F32(ds.read_raw().map_err(read_err("/populations"))?)
-    } else {
-        Populations::F64(ds.read_raw().map_err(read_err("/populations"))?)
-    };
-    let bound = expected.population_bound;
-    if let Some((i, g)) = populations.first_outside(bound) {
-        let cells = nx * ny * nz;
-        return Err(mismatch(format!(
-            "population {} of cell {} is {g:e}, beyond the bound {bound:e} of a stable state",
-            i / cells,
-            i % cells
-        )));
-    }
 
     let mut arrays = BTreeMap::new();
     let expected_count = expected.arrays.len() + expected.variable_arrays.len();
@@ -531,12 +691,15 @@ pub fn read_checkpoint(
         names
     };
     debug_assert_eq!(names.len(), arrays.len());
-    Ok(Checkpoint {
+    Ok(OpenCheckpoint {
         step,
         time,
-        size: expected.size,
-        populations,
         arrays,
-        scene_text: expected.scene_text.clone(),
+        path: path.to_path_buf(),
+        populations: ds,
+        _file: file,
+        directions: expected.directions,
+        bound: expected.population_bound,
+        cells: nx * ny * nz,
     })
 }

@@ -103,6 +103,9 @@ pub enum OutputError {
         action: &'static str,
         source: std::io::Error,
     },
+    /// The fluid backend could not hand over its populations for a checkpoint.
+    #[error("cannot read the fluid's populations for the checkpoint: {reason}")]
+    Populations { reason: String },
     /// A file opened as a checkpoint is not a usable ciliasim checkpoint.
     #[error("{path} is not a usable ciliasim checkpoint: {reason}")]
     NotACheckpoint { path: PathBuf, reason: String },

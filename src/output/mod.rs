@@ -70,14 +70,18 @@ mod recorder_disabled;
 mod summary;
 
 #[cfg(feature = "hdf5")]
-pub use checkpoint::{HEADER_BYTES, read_checkpoint, reseal_checkpoint, write_checkpoint};
+pub use checkpoint::{
+    HEADER_BYTES, OpenCheckpoint, open_checkpoint, read_checkpoint, reseal_checkpoint,
+    write_checkpoint, write_checkpoint_out,
+};
 pub use error::OutputError;
 pub use files::{RunFiles, SPACE_RESERVE, ensure_space, same_file, writable_bytes};
 #[cfg(feature = "hdf5")]
 pub use recorder::Recorder;
 #[cfg(not(feature = "hdf5"))]
 pub use recorder_disabled::{
-    HEADER_BYTES, Recorder, read_checkpoint, reseal_checkpoint, write_checkpoint,
+    HEADER_BYTES, OpenCheckpoint, Recorder, open_checkpoint, read_checkpoint, reseal_checkpoint,
+    write_checkpoint, write_checkpoint_out,
 };
 pub use summary::{RunRecord, read_run_record};
 
@@ -97,6 +101,54 @@ pub struct Checkpoint {
     /// and its checksum; [`read_checkpoint`] compares the checksum with the expected scene and,
     /// when they agree, returns the expected text here without reading the stored one.
     pub scene_text: String,
+}
+
+/// Where the populations of a checkpoint being written come from: one direction at a time, so
+/// that the whole lattice is never copied on the host (a fluid backend lends its lattice in
+/// place or reads it back direction by direction).
+pub trait PopulationSource {
+    /// Populations per cell.
+    fn directions(&self) -> usize;
+    /// Hands `take` the deviations of direction 0, 1, ... in turn (every cell, in the grid's
+    /// order), stopping at the first error, its own or `take`'s.
+    fn each_direction(
+        &mut self,
+        take: &mut dyn FnMut(usize, crate::fluid::DirectionValues<'_>) -> Result<(), OutputError>,
+    ) -> Result<(), OutputError>;
+}
+
+/// A held copy of populations as a [`PopulationSource`]: `cells` values a direction.
+pub struct HeldPopulations<'a> {
+    pub populations: &'a crate::fluid::Populations,
+    pub cells: usize,
+}
+
+impl PopulationSource for HeldPopulations<'_> {
+    fn directions(&self) -> usize {
+        self.populations.len() / self.cells.max(1)
+    }
+
+    fn each_direction(
+        &mut self,
+        take: &mut dyn FnMut(usize, crate::fluid::DirectionValues<'_>) -> Result<(), OutputError>,
+    ) -> Result<(), OutputError> {
+        for i in 0..self.directions() {
+            take(i, self.populations.direction(i, self.cells))?;
+        }
+        Ok(())
+    }
+}
+
+/// A [`Checkpoint`] as it is written: the same contents, with the populations streamed from a
+/// [`PopulationSource`] instead of held.
+pub struct CheckpointOut<'a> {
+    pub step: u64,
+    pub time: f64,
+    /// Cells along x, y, z.
+    pub size: [usize; 3],
+    pub populations: &'a mut dyn PopulationSource,
+    pub arrays: std::collections::BTreeMap<String, Vec<f64>>,
+    pub scene_text: &'a str,
 }
 
 /// What a checkpoint must hold to resume a given run; the reader refuses any other shape, type,

@@ -5,8 +5,8 @@
 use std::path::{Path, PathBuf};
 
 use super::{
-    BodyMesh, Checkpoint, CheckpointLayout, Diagnostics, FieldGeometry, FieldScalar, OutputError,
-    RunMetadata,
+    BodyMesh, Checkpoint, CheckpointLayout, CheckpointOut, Diagnostics, FieldGeometry, FieldScalar,
+    OutputError, RunMetadata,
 };
 
 /// Stand-in for the HDF5 results file; it cannot be created in this build.
@@ -102,6 +102,44 @@ pub const HEADER_BYTES: u64 = 512;
 
 /// Always fails: this build has no HDF5 support, so it cannot write checkpoints.
 pub fn write_checkpoint(path: &Path, _checkpoint: &Checkpoint) -> Result<(), OutputError> {
+    Err(OutputError::Disabled {
+        path: PathBuf::from(path),
+    })
+}
+
+/// Always fails: this build has no HDF5 support, so it cannot write checkpoints.
+pub fn write_checkpoint_out(
+    path: &Path,
+    _checkpoint: &mut CheckpointOut,
+) -> Result<(), OutputError> {
+    Err(OutputError::Disabled {
+        path: PathBuf::from(path),
+    })
+}
+
+/// Stand-in for an opened checkpoint; none can be opened in this build.
+pub struct OpenCheckpoint {
+    pub step: u64,
+    pub time: f64,
+    pub arrays: std::collections::BTreeMap<String, Vec<f64>>,
+    never: std::convert::Infallible,
+}
+
+impl OpenCheckpoint {
+    pub fn read_direction(
+        &self,
+        _i: usize,
+        _slot: crate::fluid::DirectionSlot<'_>,
+    ) -> Result<(), OutputError> {
+        match self.never {}
+    }
+}
+
+/// Always fails: this build has no HDF5 support, so it cannot read checkpoints.
+pub fn open_checkpoint(
+    path: &Path,
+    _expected: &CheckpointLayout,
+) -> Result<OpenCheckpoint, OutputError> {
     Err(OutputError::Disabled {
         path: PathBuf::from(path),
     })

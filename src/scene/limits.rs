@@ -57,6 +57,14 @@ const FIELD_BYTES_PER_CELL: u64 = 1 + 4 * 8 + 4 * 8;
 /// staging copy.
 const GPU_HOST_FIELD_BYTES_PER_CELL: u64 = 2 + 4 + 4 * 8 + 4 * 4;
 
+/// Host bytes per lattice cell that a GPU run's populations pass through, one direction at a
+/// time, at its most (resuming from a checkpoint): the direction read from the file in f32 (4),
+/// its copy that the backend fills (4), its stored bytes (at most 4: f32, or two directions of
+/// 16 bits) and wgpu's staging copy of them (4). Writing one, the copy back from the device
+/// lands in the field read-back's staging, and 16-bit values widen into 4 bytes a cell; the
+/// initial flow is formed a direction at a time as well (`FluidSolver::set_uniform_flow`).
+const GPU_CHECKPOINT_BYTES_PER_CELL: u64 = 4 * 4;
+
 /// Bytes of one wall link: the link record shared with WGSL, its force, and its owner.
 const LINK_BYTES: u64 = 32 + 16 + 16;
 
@@ -188,8 +196,9 @@ pub fn unit(v: [f64; 3]) -> Option<[f64; 3]> {
 pub struct MemoryEstimate {
     /// Two population lattices, the solid mask and the read-back fields.
     pub fluid: u64,
-    /// The copy of the populations that checkpoints and the last step's check go through, in the
-    /// backend's precision (f32 for a GPU run).
+    /// What checkpoints are written and read through: one direction of populations at a time
+    /// (the last step's check searches in place or direction by direction), so a cell's share
+    /// is a few bytes, not a copy of the lattice.
     pub checkpoint: u64,
     /// Wall links of the faces and obstacles.
     pub links: u64,
@@ -210,20 +219,20 @@ impl MemoryEstimate {
         let per_cell = 2 * Q as u64 * value_bytes + FIELD_BYTES_PER_CELL;
         Self {
             fluid: cells.saturating_mul(per_cell),
-            checkpoint: cells.saturating_mul(Q as u64 * value_bytes),
+            // A checkpoint is written from the lattice in place; resuming reads one direction
+            // at a time at the lattice's precision before it is copied in.
+            checkpoint: cells.saturating_mul(value_bytes),
             ..Self::default()
         }
     }
 
     /// The host side of a GPU run's fluid of `cells` cells: the masks and the field read-backs
-    /// (the populations are on the device), and the f32 population copy that the last step's
-    /// whole-state check and checkpoints pass through, with a staging buffer of at most the whole
-    /// f32 lattice (one device buffer's worth; the initial flow is built straight into each
-    /// device buffer's stored bytes, `FluidSolver::set_uniform_flow`).
+    /// (the populations are on the device), and what populations pass through one direction at
+    /// a time (`GPU_CHECKPOINT_BYTES_PER_CELL`).
     pub fn gpu_host(cells: u64) -> Self {
         Self {
             fluid: cells.saturating_mul(GPU_HOST_FIELD_BYTES_PER_CELL),
-            checkpoint: cells.saturating_mul(Q as u64 * (4 + 4)),
+            checkpoint: cells.saturating_mul(GPU_CHECKPOINT_BYTES_PER_CELL),
             ..Self::default()
         }
     }

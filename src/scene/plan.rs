@@ -142,8 +142,9 @@ fn plan_size(
 }
 
 /// The host memory of the fluid lattice of `cells` cells on `backend`: the populations and
-/// fields on the CPU (at the scene's precision, f64 unless it says f32), only the fields and the
-/// population read-back on the host of a GPU run. `auto` is planned as the CPU, the larger.
+/// fields on the CPU (at the scene's precision, f64 unless it says f32), only the fields and one
+/// direction of populations in transit on the host of a GPU run. `auto` is planned as the CPU,
+/// the larger.
 fn host_lattice(
     cells: u64,
     backend: BackendChoice,
@@ -200,7 +201,7 @@ pub(super) fn check_memory(
     let mib = |b: u64| b >> 20;
     let mut parts = vec![format!("fluid {} MiB", mib(memory.fluid))];
     for (name, b) in [
-        ("checkpoint copy", memory.checkpoint),
+        ("checkpoint buffers", memory.checkpoint),
         ("wall links", memory.links),
         ("bodies", memory.bodies),
     ] {

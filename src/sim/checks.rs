@@ -143,11 +143,19 @@ impl Simulation {
         &mut self,
         scene_text: &str,
     ) -> Result<crate::output::Checkpoint, SimError> {
-        self.diagnostics()?;
-        let ck = self.checkpoint(scene_text)?;
+        self.check_for_checkpoint()?;
+        self.checkpoint(scene_text)
+    }
+
+    /// The whole stability guard on the state a checkpoint would keep: the field checks (by the
+    /// backend's reduction, [`Simulation::guard`], so the GPU reads no fields back), every
+    /// population (searched in place or direction by direction, no copy) and every body state.
+    pub fn check_for_checkpoint(&mut self) -> Result<(), SimError> {
+        self.guard()?;
         let bound = POPULATION_BOUND * self.plan.rho0;
-        self.population_error(ck.populations.first_outside(bound))?;
-        for (name, values) in &ck.arrays {
+        let outside = self.fluid.population_outside(bound)?;
+        self.population_error(outside)?;
+        for (name, values) in self.body_state() {
             if let Some(v) = values.iter().find(|v| !v.is_finite()) {
                 return Err(SimError::Unstable {
                     step: self.step,
@@ -155,7 +163,7 @@ impl Simulation {
                 });
             }
         }
-        Ok(ck)
+        Ok(())
     }
 
     /// What a checkpoint of this run must hold, for [`crate::output::read_checkpoint`].

@@ -27,9 +27,10 @@ pub use stage::{Stage, run_stages, step_stages};
 use crate::coupling::{BodySurface, Coupling, CouplingError};
 use crate::fluid::cpu::CpuFluid;
 use crate::fluid::links::build_static_walls;
-use crate::fluid::{Fields, FluidError, FluidSetup, FluidSolver};
+use crate::fluid::{DirectionValues, Fields, FluidError, FluidSetup, FluidSolver};
 use crate::scene::Plan;
 use crate::scene::plan::{BackendChoice, Precision};
+use std::ops::ControlFlow;
 use std::time::{Duration, Instant};
 
 /// Wall-clock time spent in each stage of the step since the run started, for reports.
@@ -180,6 +181,38 @@ struct GravityBalance {
 
 /// The force of every moving link and the momentum and mass of every node change of one step.
 pub type MovingExchange<'a> = (&'a [[f64; 3]], &'a [[f64; 4]]);
+
+/// A fluid backend's lattice as the population source of a checkpoint being written: its
+/// directions as [`FluidSolver::visit_directions`] hands them over.
+pub struct FluidPopulations<'a>(pub &'a mut dyn FluidSolver);
+
+impl crate::output::PopulationSource for FluidPopulations<'_> {
+    fn directions(&self) -> usize {
+        crate::lattice::Q
+    }
+
+    fn each_direction(
+        &mut self,
+        take: &mut dyn FnMut(usize, DirectionValues<'_>) -> Result<(), crate::output::OutputError>,
+    ) -> Result<(), crate::output::OutputError> {
+        let mut failed = None;
+        let read = self
+            .0
+            .visit_directions(&mut |i, values| match take(i, values) {
+                Ok(()) => ControlFlow::Continue(()),
+                Err(e) => {
+                    failed = Some(e);
+                    ControlFlow::Break(())
+                }
+            });
+        if let Some(e) = failed {
+            return Err(e);
+        }
+        read.map_err(|e| crate::output::OutputError::Populations {
+            reason: e.to_string(),
+        })
+    }
+}
 
 /// One run in progress.
 pub struct Simulation {
@@ -359,9 +392,23 @@ impl Simulation {
         self.coupling.as_ref().map(|c| c.coupling.stats())
     }
 
-    /// Everything needed to continue this run later: populations, step and body states.
+    /// Everything needed to continue this run later: populations, step and body states, with a
+    /// copy of the populations held (for tests and tools; a run writes its checkpoints through
+    /// [`Simulation::with_checkpoint_out`], which holds none).
     pub fn checkpoint(&mut self, scene_text: &str) -> Result<crate::output::Checkpoint, SimError> {
         let g = self.plan.layout.grid;
+        Ok(crate::output::Checkpoint {
+            step: self.step,
+            time: self.step as f64,
+            size: [g.nx, g.ny, g.nz],
+            populations: self.fluid.stored_populations()?,
+            arrays: self.body_state(),
+            scene_text: scene_text.into(),
+        })
+    }
+
+    /// The body states a checkpoint keeps, by name.
+    pub(crate) fn body_state(&self) -> std::collections::BTreeMap<String, Vec<f64>> {
         let mut arrays = std::collections::BTreeMap::new();
         if let Some(solids) = &self.solids {
             arrays.extend(solids.state());
@@ -373,17 +420,32 @@ impl Simulation {
                 c.coupling.previous_forces(),
             );
         }
-        Ok(crate::output::Checkpoint {
+        arrays
+    }
+
+    /// Hands `write` this run's checkpoint with the populations streamed from the fluid backend
+    /// one direction at a time ([`FluidSolver::visit_directions`]): what [`Simulation::checkpoint`]
+    /// holds, without the copy of the lattice. Check the state first
+    /// ([`Simulation::check_for_checkpoint`]).
+    pub fn with_checkpoint_out<R>(
+        &mut self,
+        scene_text: &str,
+        write: impl FnOnce(&mut crate::output::CheckpointOut) -> R,
+    ) -> R {
+        let g = self.plan.layout.grid;
+        let arrays = self.body_state();
+        let mut source = FluidPopulations(self.fluid.as_mut());
+        write(&mut crate::output::CheckpointOut {
             step: self.step,
             time: self.step as f64,
             size: [g.nx, g.ny, g.nz],
-            populations: self.fluid.stored_populations()?,
+            populations: &mut source,
             arrays,
-            scene_text: scene_text.into(),
+            scene_text,
         })
     }
 
-    /// Continues from a checkpoint of the same scene.
+    /// Continues from a checkpoint of the same scene, held in memory.
     pub fn restore(
         &mut self,
         ck: &crate::output::Checkpoint,
@@ -403,21 +465,51 @@ impl Simulation {
             )));
         }
         self.fluid.set_stored_populations(&ck.populations)?;
+        self.restore_rest(ck.step, &ck.arrays)
+    }
+
+    /// Continues from a checkpoint opened for this run's layout
+    /// ([`crate::output::open_checkpoint`], which compared its scene and lattice): the
+    /// populations go from the file into the backend one direction at a time, each checked as
+    /// it is read, so the host never holds the whole lattice twice. A failure part way leaves the
+    /// simulation unusable; it must be dropped.
+    pub fn restore_from(&mut self, ck: &crate::output::OpenCheckpoint) -> Result<(), SimError> {
+        let mut failed = None;
+        self.fluid
+            .load_directions(&mut |i, slot| match ck.read_direction(i, slot) {
+                Ok(()) => ControlFlow::Continue(()),
+                Err(e) => {
+                    failed = Some(e);
+                    ControlFlow::Break(())
+                }
+            })?;
+        if let Some(e) = failed {
+            return Err(SimError::Checkpoint(format!("{e}")));
+        }
+        self.restore_rest(ck.step, &ck.arrays)
+    }
+
+    /// The rest of a restore once the populations are in: the step, the noise's key, the body
+    /// states and the coupling's covered cells and last forces.
+    fn restore_rest(
+        &mut self,
+        step: u64,
+        arrays: &std::collections::BTreeMap<String, Vec<f64>>,
+    ) -> Result<(), SimError> {
         if self.plan.fluctuations.is_some() {
             // The draws of the steps to come are those an uninterrupted run would make.
-            self.fluid
-                .set_fluctuations(self.plan.fluctuations, ck.step)?;
+            self.fluid.set_fluctuations(self.plan.fluctuations, step)?;
         }
-        self.step = ck.step;
+        self.step = step;
         if let Some(b) = &mut self.balance {
             // Set again at the next step, for the cells the restored bodies cover.
             b.cells = 0;
         }
         if let Some(solids) = &mut self.solids {
-            solids.restore(ck.step as f64, |name| ck.arrays.get(name).cloned())?;
+            solids.restore(step as f64, |name| arrays.get(name).cloned())?;
         }
         if let Some(c) = &mut self.coupling {
-            let state = ck.arrays.get("coupling_covered").ok_or_else(|| {
+            let state = arrays.get("coupling_covered").ok_or_else(|| {
                 SimError::Checkpoint("it holds no covered cells of the coupled bodies".into())
             })?;
             let changes = c
@@ -427,7 +519,7 @@ impl Simulation {
             // Covering leaves the populations alone: this only restores the mask.
             self.fluid.set_moving_boundary(changes, None)?;
             c.charge_changes = true;
-            let previous = ck.arrays.get("coupling_previous_forces").ok_or_else(|| {
+            let previous = arrays.get("coupling_previous_forces").ok_or_else(|| {
                 SimError::Checkpoint("it holds no last fluid forces of the coupled bodies".into())
             })?;
             c.coupling

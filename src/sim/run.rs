@@ -13,7 +13,7 @@
 use super::measure::{Measurements, StepRecords};
 use super::{Diagnostics, SimError, Simulation, Stage};
 use crate::fluid::Fields;
-use crate::output::Checkpoint;
+use crate::output::CheckpointOut;
 use crate::scene::Plan;
 
 /// What a sink fails with: any error, kept whole as the source of the [`RunError`].
@@ -59,8 +59,9 @@ pub trait RunSink {
     /// One record of every body's surface mesh.
     fn meshes(&mut self, sim: &Simulation) -> Result<(), SinkError>;
 
-    /// A checkpoint of the whole state, which has passed the stability guard.
-    fn checkpoint(&mut self, checkpoint: &Checkpoint) -> Result<(), SinkError>;
+    /// A checkpoint of the whole state, which has passed the stability guard; its populations
+    /// stream from the fluid backend as they are written.
+    fn checkpoint(&mut self, checkpoint: &mut CheckpointOut) -> Result<(), SinkError>;
 }
 
 /// Steps between [`RunSink::progress`] calls.
@@ -208,8 +209,7 @@ impl Run {
         while self.state.sim.step_count() < self.state.sim.plan().steps {
             if sink.stop_requested() {
                 let step = self.state.sim.step_count();
-                let ck = self.state.checkpoint()?;
-                record(sink.checkpoint(&ck), "checkpoint", step)?;
+                self.state.checkpoint(sink)?;
                 return Ok(Outcome::Interrupted { step });
             }
             self.step(sink)?;
@@ -355,8 +355,10 @@ impl RunState {
             }
             Stage::Checkpoints => {
                 if due.checkpoint {
-                    let ck = self.checkpoint()?;
-                    record(sink.checkpoint(&ck), "checkpoint", n)?;
+                    // The last stage: the step's fields have served, and are let go before the
+                    // checkpoint's own checks run.
+                    fields.0 = None;
+                    self.checkpoint(sink)?;
                 }
             }
             step => unreachable!("the step stage {step:?} is the simulation's, not a record stage"),
@@ -364,12 +366,17 @@ impl RunState {
         Ok(())
     }
 
-    /// A checkpoint of the current state, if it passes the whole stability guard.
-    fn checkpoint(&mut self) -> Result<Checkpoint, RunError> {
+    /// Writes a checkpoint of the current state through `sink`, if it passes the whole
+    /// stability guard.
+    fn checkpoint(&mut self, sink: &mut dyn RunSink) -> Result<(), RunError> {
         let step = self.sim.step_count();
         self.sim
-            .checked_checkpoint(&self.scene_text)
-            .map_err(|source| RunError::Unkept { step, source })
+            .check_for_checkpoint()
+            .map_err(|source| RunError::Unkept { step, source })?;
+        let written = self
+            .sim
+            .with_checkpoint_out(&self.scene_text, |ck| sink.checkpoint(ck));
+        record(written, "checkpoint", step)
     }
 }
 

@@ -26,18 +26,19 @@ pub mod stream_collide;
 pub mod update_fields;
 pub mod update_moving_nodes;
 
-use super::Populations;
 use super::Relaxation;
 use super::boundary::{
     CheckedLinks, MovingLinkChecker, apply_node_changes, check_fixed_links, validate_node_changes,
 };
 use super::fluctuations::{Fluctuations, NoiseModes, step_key};
 use super::populations::Widen;
+use super::{DirectionSlot, DirectionValues, Populations};
 use super::{
     Fields, FluidError, FluidSetup, FluidSolver, Grid, Link, LinkForce, NodeChange, NodeExchange,
 };
 use crate::lattice::{Q, W};
 use aligned::AlignedBuf;
+use std::ops::ControlFlow;
 
 /// The floating-point types the CPU backend runs in.
 pub trait Real:
@@ -46,6 +47,10 @@ pub trait Real:
     const NAME: &'static str;
     /// A copy of `values` in this precision.
     fn stored_copy(values: &[Self]) -> Populations;
+    /// `values` lent as one direction's deviations, in this precision.
+    fn direction(values: &[Self]) -> DirectionValues<'_>;
+    /// `values` lent as room for one direction's deviations, in this precision.
+    fn slot(values: &mut [Self]) -> DirectionSlot<'_>;
     fn of(x: f64) -> Self;
     fn as_f64(self) -> f64;
     /// An integer below 2^24, exactly (without a detour through f64, for vectorised loops).
@@ -99,6 +104,12 @@ impl Real for f32 {
     fn stored_copy(values: &[Self]) -> Populations {
         Populations::F32(values.to_vec())
     }
+    fn direction(values: &[Self]) -> DirectionValues<'_> {
+        DirectionValues::F32(values)
+    }
+    fn slot(values: &mut [Self]) -> DirectionSlot<'_> {
+        DirectionSlot::F32(values)
+    }
     #[inline(always)]
     fn of(x: f64) -> Self {
         x as f32
@@ -118,6 +129,12 @@ impl Real for f64 {
     const NAME: &'static str = "f64";
     fn stored_copy(values: &[Self]) -> Populations {
         Populations::F64(values.to_vec())
+    }
+    fn direction(values: &[Self]) -> DirectionValues<'_> {
+        DirectionValues::F64(values)
+    }
+    fn slot(values: &mut [Self]) -> DirectionSlot<'_> {
+        DirectionSlot::F64(values)
     }
     #[inline(always)]
     fn of(x: f64) -> Self {
@@ -424,6 +441,32 @@ impl<T: Real> FluidSolver for CpuFluid<T> {
             Populations::F64(v) => fill(&mut self.current, v, T::of),
             Populations::F32(v) => fill(&mut self.current, v, |x| T::of(x as f64)),
         }
+    }
+
+    fn visit_directions(
+        &mut self,
+        visit: &mut dyn FnMut(usize, DirectionValues<'_>) -> ControlFlow<()>,
+    ) -> Result<(), FluidError> {
+        let n = self.grid.cells();
+        for (i, values) in self.current.chunks_exact(n).enumerate() {
+            if visit(i, T::direction(values)).is_break() {
+                return Ok(());
+            }
+        }
+        Ok(())
+    }
+
+    fn load_directions(
+        &mut self,
+        fill: &mut dyn FnMut(usize, DirectionSlot<'_>) -> ControlFlow<()>,
+    ) -> Result<(), FluidError> {
+        let n = self.grid.cells();
+        for (i, values) in self.current.chunks_exact_mut(n).enumerate() {
+            if fill(i, T::slot(values)).is_break() {
+                return Ok(());
+            }
+        }
+        Ok(())
     }
 
     fn population_outside(&mut self, bound: f64) -> Result<Option<(usize, f64)>, FluidError> {

@@ -25,13 +25,17 @@ use super::boundary::{
     CheckedLinks, MovingLinkChecker, apply_node_changes, check_fixed_links, validate_node_changes,
 };
 use super::fluctuations::{Fluctuations, step_key};
-use super::{Fields, FluidError, FluidSetup, FluidSolver, Grid, Link, NodeChange, Relaxation};
+use super::{
+    DirectionSlot, DirectionValues, Fields, FluidError, FluidSetup, FluidSolver, Grid, Link,
+    NodeChange, Relaxation,
+};
 use crate::lattice::Q;
 pub use buffers::{HALF_SCALE, Storage};
 use codegen::binding;
 use exchange::{Download, LinkExchange, MovingExchange};
 use kernels::{Kernels, bind, bind_in_order, dispatch_size, dispatch_size_of};
 use params::FluidParams;
+use std::ops::ControlFlow;
 
 /// One kernel of the step, for running (and testing) the kernels one by one.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -92,16 +96,14 @@ pub struct GpuFluid {
     overlap: bool,
 }
 
-/// Deviations as the bytes a population buffer stores, padded to whole 4-byte words.
-fn stored_bytes(storage: Storage, g: impl Iterator<Item = f64>) -> Vec<u8> {
-    let mut bytes: Vec<u8> = match storage {
-        Storage::F32 => g.flat_map(|v| (v as f32).to_le_bytes()).collect(),
-        Storage::F16 => g
-            .flat_map(|v| half::f16::from_f64(v * HALF_SCALE).to_le_bytes())
-            .collect(),
-    };
-    bytes.resize(bytes.len().next_multiple_of(4), 0);
-    bytes
+/// Appends the deviations `g` to `bytes` as a population buffer of `storage` stores them.
+fn push_stored(bytes: &mut Vec<u8>, storage: Storage, g: impl Iterator<Item = f64>) {
+    match storage {
+        Storage::F32 => bytes.extend(g.flat_map(|v| (v as f32).to_le_bytes())),
+        Storage::F16 => {
+            bytes.extend(g.flat_map(|v| half::f16::from_f64(v * HALF_SCALE).to_le_bytes()))
+        }
+    }
 }
 
 /// The stream-collide bind groups: `[k]` reads lattice k and writes lattice 1 - k.
@@ -953,56 +955,105 @@ impl FluidSolver for GpuFluid {
         }
     }
 
-    fn set_uniform_flow(&mut self, u: [f64; 3]) -> Result<(), FluidError> {
-        // One buffer at a time, formed straight in the stored precision: the host holds one
-        // buffer's stored bytes (4 or 2 bytes a cell per direction it holds), not the 152 bytes
-        // a cell of all populations in f64.
-        let (rho0, solid) = (self.rho0, &self.solid);
-        for b in 0..self.layout.buffers {
-            let values = self.layout.directions_in(b).flat_map(|i| {
-                let g = crate::fluid::cpu::collide::equilibrium(i, 0.0, rho0, u);
-                solid.iter().map(move |s| if *s { 0.0 } else { g })
-            });
-            let bytes = stored_bytes(self.layout.storage, values);
-            self.upload_lattice_buffer(b, &bytes)?;
-        }
-        Ok(())
-    }
-}
-
-/// Population transfers in either host precision, one device buffer at a time.
-impl GpuFluid {
-    /// Reads every population deviation back into a host array of `V`, widening exactly.
-    fn read_populations<V: From<f32> + Copy + Default>(&mut self) -> Result<Vec<V>, FluidError> {
+    fn visit_directions(
+        &mut self,
+        visit: &mut dyn FnMut(usize, DirectionValues<'_>) -> ControlFlow<()>,
+    ) -> Result<(), FluidError> {
         let n = self.layout.cells as usize;
-        let mut out = vec![V::default(); Q * n];
         let storage = self.layout.storage;
-        for b in 0..self.layout.buffers {
-            let bytes = self.layout.buffer_bytes(b);
-            let staging = self.download.buffer(&self.gpu.device, bytes);
+        let value = storage.value_bytes();
+        // 16-bit values are widened into this, one direction at a time.
+        let mut wide: Vec<f32> = Vec::new();
+        for i in 0..Q {
+            let (b, k) = self.layout.slot(i);
+            // Copies move whole 4-byte words: a 16-bit direction of an odd cell count may start
+            // two bytes into the first word copied.
+            let start = k as u64 * n as u64 * value;
+            let from = start & !3;
+            let to = (start + n as u64 * value).next_multiple_of(4);
+            let staging = self.download.buffer(&self.gpu.device, to - from);
             let mut enc = self.gpu.device.create_command_encoder(&Default::default());
-            enc.copy_buffer_to_buffer(&self.lattices[self.current][b], 0, staging, 0, bytes);
+            enc.copy_buffer_to_buffer(&self.lattices[self.current][b], from, staging, 0, to - from);
             self.gpu.queue.submit([enc.finish()]);
-            let range = self.layout.directions_in(b);
-            let out = &mut out[range.start * n..range.end * n];
-            self.download
-                .read_bytes(&self.gpu, bytes, |v| match storage {
-                    Storage::F32 => {
-                        let v: &[f32] = bytemuck::cast_slice(v);
-                        for (d, s) in out.iter_mut().zip(v) {
-                            *d = V::from(*s);
-                        }
-                    }
+            let skip = (start - from) as usize;
+            let mut flow = ControlFlow::Continue(());
+            self.download.read_bytes(&self.gpu, to - from, |bytes| {
+                let bytes = &bytes[skip..skip + n * value as usize];
+                flow = match storage {
+                    Storage::F32 => visit(i, DirectionValues::F32(bytemuck::cast_slice(bytes))),
                     Storage::F16 => {
                         // A power-of-two scale: the quotient is exact in f32.
                         let scale = HALF_SCALE as f32;
-                        let v: &[u16] = bytemuck::cast_slice(v);
-                        for (d, s) in out.iter_mut().zip(v) {
-                            *d = V::from(half::f16::from_bits(*s).to_f32() / scale);
-                        }
+                        wide.clear();
+                        wide.extend(
+                            bytes
+                                .chunks_exact(2)
+                                .map(|h| half::f16::from_le_bytes([h[0], h[1]]).to_f32() / scale),
+                        );
+                        visit(i, DirectionValues::F32(&wide))
                     }
-                })?;
+                };
+            })?;
+            if flow.is_break() {
+                return Ok(());
+            }
         }
+        Ok(())
+    }
+
+    fn load_directions(
+        &mut self,
+        fill: &mut dyn FnMut(usize, DirectionSlot<'_>) -> ControlFlow<()>,
+    ) -> Result<(), FluidError> {
+        // Each direction is filled in f32, which holds both storages exactly.
+        let mut wide = vec![0.0_f32; self.layout.cells as usize];
+        let storage = self.layout.storage;
+        self.store_directions(&mut |i, bytes| {
+            let flow = fill(i, DirectionSlot::F32(&mut wide));
+            push_stored(bytes, storage, wide.iter().map(|&v| v as f64));
+            flow
+        })
+    }
+
+    fn set_uniform_flow(&mut self, u: [f64; 3]) -> Result<(), FluidError> {
+        // Direction by direction, formed straight in the stored precision: the host holds one
+        // direction's stored bytes (two for 16-bit storage of an odd cell count), not the 152
+        // bytes a cell of all populations in f64.
+        let (rho0, solid) = (self.rho0, std::mem::take(&mut self.solid));
+        let storage = self.layout.storage;
+        let done = self.store_directions(&mut |i, bytes| {
+            let g = crate::fluid::cpu::collide::equilibrium(i, 0.0, rho0, u);
+            push_stored(
+                bytes,
+                storage,
+                solid.iter().map(|s| if *s { 0.0 } else { g }),
+            );
+            ControlFlow::Continue(())
+        });
+        self.solid = solid;
+        done
+    }
+}
+
+/// Population transfers in either host precision, one direction at a time.
+impl GpuFluid {
+    /// Reads every population deviation back into a host array of `V`, widening exactly, one
+    /// direction at a time through the staging buffer.
+    fn read_populations<V: From<f32> + Copy + Default>(&mut self) -> Result<Vec<V>, FluidError> {
+        let n = self.layout.cells as usize;
+        let mut out = vec![V::default(); Q * n];
+        self.visit_directions(&mut |i, values| {
+            let out = &mut out[i * n..(i + 1) * n];
+            match values {
+                DirectionValues::F32(v) => {
+                    for (d, s) in out.iter_mut().zip(v) {
+                        *d = V::from(*s);
+                    }
+                }
+                DirectionValues::F64(_) => unreachable!("the GPU lattice holds no f64"),
+            }
+            ControlFlow::Continue(())
+        })?;
         Ok(out)
     }
 
@@ -1016,22 +1067,56 @@ impl GpuFluid {
                 want: Q * n,
             });
         }
+        let storage = self.layout.storage;
+        self.store_directions(&mut |i, bytes| {
+            push_stored(
+                bytes,
+                storage,
+                g[i * n..(i + 1) * n].iter().map(|&v| v.into()),
+            );
+            ControlFlow::Continue(())
+        })
+    }
+
+    /// Writes every direction of the current lattice from `put(i, bytes)`, which appends
+    /// direction i's values to `bytes` as the lattice stores them, for i = 0, 1, ..., 18 until it breaks.
+    /// Each write waits: the host holds one direction's bytes at a time (two for 16-bit storage
+    /// of an odd cell count, whose odd directions start mid-word), not a whole device buffer.
+    fn store_directions(
+        &mut self,
+        put: &mut dyn FnMut(usize, &mut Vec<u8>) -> ControlFlow<()>,
+    ) -> Result<(), FluidError> {
+        let n = self.layout.cells as usize;
+        let storage = self.layout.storage;
+        let value = storage.value_bytes() as usize;
+        let group = if (value * n).is_multiple_of(4) { 1 } else { 2 };
+        let mut bytes: Vec<u8> = Vec::with_capacity((group * n * value).next_multiple_of(4));
         for b in 0..self.layout.buffers {
-            let r = self.layout.directions_in(b);
-            let values = g[r.start * n..r.end * n].iter().map(|&v| v.into());
-            let bytes = stored_bytes(self.layout.storage, values);
-            self.upload_lattice_buffer(b, &bytes)?;
+            let directions = self.layout.directions_in(b);
+            for (g, first) in directions.clone().step_by(group).enumerate() {
+                bytes.clear();
+                for i in first..(first + group).min(directions.end) {
+                    if put(i, &mut bytes).is_break() {
+                        return Ok(());
+                    }
+                }
+                // Whole words; only a buffer's last run can end mid-word, and the buffer is
+                // rounded up to whole words.
+                bytes.resize(bytes.len().next_multiple_of(4), 0);
+                let offset = (g * group * n * value) as u64;
+                self.upload_lattice_bytes(b, offset, &bytes)?;
+            }
         }
         Ok(())
     }
 
-    /// Writes `bytes` into buffer `b` of the current lattice and waits for it: each write is
-    /// staged until the next submission, so waiting keeps the staging memory to one buffer's
-    /// bytes instead of the whole lattice's.
-    fn upload_lattice_buffer(&self, b: usize, bytes: &[u8]) -> Result<(), FluidError> {
+    /// Writes `bytes` into buffer `b` of the current lattice from byte `offset` on (both whole
+    /// words) and waits for it: each write is staged until the next submission, so waiting keeps
+    /// the staging memory to these bytes instead of everything written before the next step.
+    fn upload_lattice_bytes(&self, b: usize, offset: u64, bytes: &[u8]) -> Result<(), FluidError> {
         self.gpu
             .queue
-            .write_buffer(&self.lattices[self.current][b], 0, bytes);
+            .write_buffer(&self.lattices[self.current][b], offset, bytes);
         self.gpu.queue.submit([]);
         self.gpu.wait()
     }
