@@ -342,9 +342,10 @@ fn a_fluid_only_gpu_scene_never_drains_the_device_between_records() {
 
 /// A fluid-only scene on the CPU backend that records nothing reads nothing back between its
 /// records: at every progress report (steps 50, 100 and 150; the loop reads nothing for them)
-/// no call has moved data from the backend. At the end, the last step's whole-state check has
-/// read the fields and the populations once each; the stability check (every 1000 steps) never
-/// came due in 200 steps.
+/// no call has moved data from the backend. At the end, the last step's whole-state check has run
+/// the guard's reduction and searched the populations once each, and read no fields (the CPU
+/// reduces them without holding them); the stability check (every 1000 steps) never came due in
+/// 200 steps.
 #[test]
 fn a_fluid_only_cpu_run_reads_nothing_back_between_records() {
     let text = channel("").replace("check_every = 50", "check_every = 1000");
@@ -365,20 +366,20 @@ fn a_fluid_only_cpu_run_reads_nothing_back_between_records() {
         assert_eq!(c.steps, *n, "{c:?}");
     }
     let c = counts.snapshot();
-    assert_eq!((c.fields, c.populations, c.guard_stats), (1, 1, 0), "{c:?}");
+    assert_eq!((c.fields, c.populations, c.guard_stats), (0, 1, 1), "{c:?}");
     assert_eq!((tally.diagnostics, tally.snapshots), (0, 0));
 }
 
-/// Without snapshots and diagnostics records the loop reads no fields until the last step: the
-/// stability check every 50 steps of 200 is the guard's reduction, due at 200 / 50 = 4 steps
-/// (the last one included), and the only field read-back is the last step's whole-state check.
+/// Without snapshots and diagnostics records the loop reads no fields at all: the stability check
+/// every 50 steps of 200 is the guard's reduction, due at 200 / 50 = 4 steps, and the last of
+/// them is the last step's whole-state check, which adds the population search.
 #[test]
-fn a_run_without_field_output_reads_the_fields_only_for_its_last_check() {
+fn a_run_without_field_output_reads_no_fields() {
     let (mut run, counts) = simulation(&channel(""), BackendChoice::Cpu);
     let tally = run_to_end(&mut run, &counts);
     let c = counts.snapshot();
     assert_eq!(c.steps, 200);
-    assert_eq!((c.fields, c.populations), (1, 1), "{c:?}");
+    assert_eq!((c.fields, c.populations), (0, 1), "{c:?}");
     assert_eq!(c.guard_stats, 4, "{c:?}");
     assert_eq!(tally.diagnostics, 0);
 }
@@ -434,8 +435,8 @@ every = 0
 }
 
 /// Measurements without planes or tracers run neither sampling stage and read no fields for
-/// them, although `measurements.fields_every` is set: the only field read-back of the run is the
-/// last step's whole-state check.
+/// them, although `measurements.fields_every` is set: the run reads no fields at all, its last
+/// step's whole-state check being the guard's reduction and the population search.
 #[test]
 fn measurements_without_planes_or_tracers_read_no_fields() {
     let (mut run, counts) = simulation(&measured_scene("", "bodies_every = 0"), BackendChoice::Cpu);
@@ -449,14 +450,14 @@ fn measurements_without_planes_or_tracers_read_no_fields() {
     assert_eq!(m.samples(), SampleCounts::default());
     assert_eq!(m.periods().len(), 2, "periods ending at 30 and 60 steps");
     let c = counts.snapshot();
-    assert_eq!((c.fields, c.populations), (1, 1), "{c:?}");
+    assert_eq!((c.fields, c.populations, c.guard_stats), (0, 1, 1), "{c:?}");
     assert_eq!((tally.setups, tally.bodies, tally.tracers), (1, 0, 0));
 }
 
 /// With a plane and tracers, each sampling stage runs at exactly the steps
 /// `measurements.fields_every = 7` makes due: 7, 14, ..., 63, floor(65 / 7) = 9 of them. Both
 /// stages share one field read-back a step, and the last step (65, not a multiple of 7) reads
-/// the fields once more for its whole-state check: 10 read-backs. Each period of 30 steps holds
+/// none for its whole-state check (the guard's reduction): 9 read-backs. Each period of 30 steps holds
 /// the samples at 7, 14, 21, 28 (the first) and 35, 42, 49, 56 (the second), so every cell of the
 /// plane, all fluid since the cilium is not coupled, has 4 samples in each period's record. The
 /// tracer positions are written with the body records (every 20 steps): at 20, 40 and 60; the
@@ -502,7 +503,7 @@ spacing = 4.0
         }
     );
     let c = counts.snapshot();
-    assert_eq!(c.fields, due + 1, "{c:?}");
+    assert_eq!(c.fields, due, "{c:?}");
     assert_eq!(c.populations, 1, "{c:?}");
     let periods: Vec<u64> = tally.planes.iter().map(|p| p.period).collect();
     assert_eq!(periods, vec![1, 2]);

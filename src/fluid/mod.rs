@@ -215,36 +215,53 @@ pub struct GuardStats {
 impl GuardStats {
     /// The reduction of the fields on the host: what every backend must report.
     pub fn of_fields(fields: &Fields, solid: &[bool]) -> Self {
-        let mut g = GuardStats {
+        let mut g = GuardStats::start();
+        for (c, (rho, u)) in fields.density.iter().zip(&fields.velocity).enumerate() {
+            g.add(c, solid[c], *rho, *u);
+        }
+        g.finish()
+    }
+
+    /// The empty reduction, before [`GuardStats::add`] takes the cells in order.
+    pub fn start() -> Self {
+        GuardStats {
             min_density: f64::INFINITY,
             max_speed: -1.0,
             ..GuardStats::default()
-        };
-        for (c, (rho, u)) in fields.density.iter().zip(&fields.velocity).enumerate() {
-            if solid[c] {
-                continue;
-            }
-            g.fluid_cells += 1;
-            if !rho.is_finite() || !u.iter().all(|v| v.is_finite()) {
-                g.non_finite = Some(g.non_finite.map_or(c, |b: usize| b.min(c)));
-                continue;
-            }
-            g.mass += rho;
-            for a in 0..3 {
-                g.momentum[a] += rho * u[a];
-            }
-            let speed = (u[0] * u[0] + u[1] * u[1] + u[2] * u[2]).sqrt();
-            if speed > g.max_speed {
-                g.max_speed = speed;
-                g.fastest = c;
-            }
-            if *rho < g.min_density {
-                g.min_density = *rho;
-                g.lowest = c;
-            }
         }
-        g.max_speed = g.max_speed.max(0.0);
-        g
+    }
+
+    /// Takes cell `c` (solid or not) with its density and velocity; cells must come in
+    /// increasing order, so that the sums are those of [`GuardStats::of_fields`] to the bit.
+    #[inline]
+    pub fn add(&mut self, c: usize, solid: bool, rho: f64, u: [f64; 3]) {
+        if solid {
+            return;
+        }
+        self.fluid_cells += 1;
+        if !rho.is_finite() || !u.iter().all(|v| v.is_finite()) {
+            self.non_finite = Some(self.non_finite.map_or(c, |b: usize| b.min(c)));
+            return;
+        }
+        self.mass += rho;
+        for a in 0..3 {
+            self.momentum[a] += rho * u[a];
+        }
+        let speed = (u[0] * u[0] + u[1] * u[1] + u[2] * u[2]).sqrt();
+        if speed > self.max_speed {
+            self.max_speed = speed;
+            self.fastest = c;
+        }
+        if rho < self.min_density {
+            self.min_density = rho;
+            self.lowest = c;
+        }
+    }
+
+    /// The reduction once every cell has been added.
+    pub fn finish(mut self) -> Self {
+        self.max_speed = self.max_speed.max(0.0);
+        self
     }
 }
 

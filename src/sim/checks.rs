@@ -137,6 +137,18 @@ impl Simulation {
         Ok(checked)
     }
 
+    /// [`Simulation::check_state`] with the field checks from the backend's reduction
+    /// ([`Simulation::guard`]): the same checks and diagnostics without reading the fields back
+    /// (the CPU reduces them without holding them, the GPU on the device), for a last step that
+    /// records no snapshot.
+    pub fn check_state_by_guard(&mut self) -> Result<Diagnostics, SimError> {
+        let checked = self.guard()?;
+        let bound = POPULATION_BOUND * self.plan.rho0;
+        let outside = self.fluid.population_outside(bound)?;
+        self.population_error(outside)?;
+        Ok(checked)
+    }
+
     /// A checkpoint of the current state, only if the state passes the whole stability guard
     /// (fields, populations, body states): an unstable state is never kept.
     pub fn checked_checkpoint(
@@ -151,10 +163,7 @@ impl Simulation {
     /// backend's reduction, [`Simulation::guard`], so the GPU reads no fields back), every
     /// population (searched in place or direction by direction, no copy) and every body state.
     pub fn check_for_checkpoint(&mut self) -> Result<(), SimError> {
-        self.guard()?;
-        let bound = POPULATION_BOUND * self.plan.rho0;
-        let outside = self.fluid.population_outside(bound)?;
-        self.population_error(outside)?;
+        self.check_state_by_guard()?;
         for (name, values) in self.body_state() {
             if let Some(v) = values.iter().find(|v| !v.is_finite()) {
                 return Err(SimError::Unstable {

@@ -280,23 +280,19 @@ impl RunState {
             Stage::Diagnostics => {
                 // The last step is always checked, and with the populations too: a run must not
                 // be reported as completed with a state that blew up after the last regular check.
-                let checked = if due.last {
-                    Some(sim.check_state()?)
-                } else {
-                    None
-                };
                 let diagnostics = if due.snapshot {
                     // The snapshot reads the fields anyway: the diagnostics come from them.
-                    let (d, f) = match checked {
-                        Some(c) => c,
-                        None => sim.diagnostics()?,
+                    let (d, f) = if due.last {
+                        sim.check_state()?
+                    } else {
+                        sim.diagnostics()?
                     };
                     fields.0 = Some(f);
                     Some(d)
+                } else if due.last {
+                    // No fields for it: the stages after this one read them if they need them.
+                    Some(sim.check_state_by_guard()?)
                 } else {
-                    if let Some((_, f)) = checked {
-                        fields.0 = Some(f);
-                    }
                     // The guard's reduction: on the GPU a few numbers come back, not the fields.
                     due.guard.then(|| sim.guard()).transpose()?
                 };

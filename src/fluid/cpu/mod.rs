@@ -34,7 +34,8 @@ use super::fluctuations::{Fluctuations, NoiseModes, step_key};
 use super::populations::Widen;
 use super::{DirectionSlot, DirectionValues, Populations};
 use super::{
-    Fields, FluidError, FluidSetup, FluidSolver, Grid, Link, LinkForce, NodeChange, NodeExchange,
+    Fields, FluidError, FluidSetup, FluidSolver, Grid, GuardStats, Link, LinkForce, NodeChange,
+    NodeExchange,
 };
 use crate::lattice::{Q, W};
 use aligned::AlignedBuf;
@@ -412,6 +413,17 @@ impl<T: Real> FluidSolver for CpuFluid<T> {
                 .map(|f| [f[0] as f64, f[1] as f64, f[2] as f64]),
         );
         Ok(())
+    }
+
+    fn guard_stats(&mut self) -> Result<GuardStats, FluidError> {
+        // Without the fields: 32 bytes a cell that the reduction does not need to hold.
+        Ok(update_fields::guard_stats(
+            &self.grid,
+            &self.solid,
+            &self.current,
+            self.rho0,
+            self.body_force,
+        ))
     }
 
     fn fields(&mut self) -> Result<Fields, FluidError> {
