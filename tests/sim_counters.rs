@@ -149,6 +149,20 @@ fn a_scene_without_field_output_reads_no_fields_between_records() {
     );
 }
 
+/// Diagnostics rows every 50 of 200 steps, at 0, 50, 100, 150 and 200, come from the guard's
+/// reduction, not from the fields: five reductions (the row at 0, the checks at 50, 100 and 150
+/// that give their rows, the last step's check that gives its row), no field read-back, and one
+/// population search, the last step's.
+#[test]
+fn diagnostics_rows_read_no_fields() {
+    let text = channel("").replace("every = 0", "every = 50");
+    let (mut run, counts) = simulation(&text, BackendChoice::Cpu);
+    let tally = run_to_end(&mut run, &counts);
+    let c = counts.snapshot();
+    assert_eq!(tally.diagnostics, 5);
+    assert_eq!((c.fields, c.guard_stats, c.populations), (0, 5, 1), "{c:?}");
+}
+
 #[test]
 fn field_output_reads_the_fields_at_its_cadence_and_nothing_else() {
     let (mut run, counts) = simulation(&channel("fields_every = 40"), BackendChoice::Cpu);

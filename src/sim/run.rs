@@ -230,7 +230,8 @@ impl Run {
         for stage in &self.records {
             match stage {
                 Stage::Diagnostics if sim.plan().diagnostics_every > 0 => {
-                    let (d, _) = sim.diagnostics()?;
+                    // The guard's reduction gives the row: no fields are read back for it.
+                    let d = sim.guard()?;
                     record(sink.diagnostics(&d), "diagnostics", n)?;
                 }
                 Stage::BodyRecords => record(sink.bodies(sim), "body records", n)?,
