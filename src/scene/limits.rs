@@ -48,21 +48,29 @@ pub const MAX_BODY_NODES: u64 = 1 << 24;
 /// thesis's bodies are at 1.33 and 1.4.
 pub const MIN_BODY_SPACING: f64 = 0.5;
 
-/// Bytes a run holds per lattice cell besides the two population lattices: the solid flag, the
-/// f64 density and velocity read back for diagnostics, and their reordered copy for a snapshot.
-const FIELD_BYTES_PER_CELL: u64 = 1 + 4 * 8 + 4 * 8;
+/// Bytes a run holds per lattice cell besides the two population lattices: the solid flag.
+const MASK_BYTES_PER_CELL: u64 = 1;
+
+/// Bytes per lattice cell of a run that reads the fields (snapshots, planes, tracers): the f64
+/// density and velocity read back, and their reordered copy for a snapshot. The stability guard
+/// and the diagnostics need none: the CPU reduces the fields without holding them.
+const FIELD_BYTES_PER_CELL: u64 = 4 * 8 + 4 * 8;
 
 /// Host bytes per lattice cell of a GPU run, whose populations live on the device: the two solid
-/// masks, the u32 flags uploaded once, the f64 density and velocity read back and their f32
-/// staging copy.
-const GPU_HOST_FIELD_BYTES_PER_CELL: u64 = 2 + 4 + 4 * 8 + 4 * 4;
+/// masks and the u32 flags uploaded once.
+const GPU_HOST_MASK_BYTES_PER_CELL: u64 = 2 + 4;
+
+/// Host bytes per lattice cell of a GPU run that reads the fields: the f64 density and velocity
+/// read back and their f32 staging copy.
+const GPU_HOST_FIELD_BYTES_PER_CELL: u64 = 4 * 8 + 4 * 4;
 
 /// Host bytes per lattice cell that a GPU run's populations pass through, one direction at a
 /// time, at its most (resuming from a checkpoint): the direction read from the file in f32 (4),
 /// its copy that the backend fills (4), its stored bytes (at most 4: f32, or two directions of
-/// 16 bits) and wgpu's staging copy of them (4). Writing one, the copy back from the device
-/// lands in the field read-back's staging, and 16-bit values widen into 4 bytes a cell; the
-/// initial flow is formed a direction at a time as well (`FluidSolver::set_uniform_flow`).
+/// 16 bits) and wgpu's staging copy of them (4). Writing one, or searching the last step's
+/// populations, one direction comes back through the staging buffer the run keeps (4, or the
+/// field read-back's staging when that is larger) and 16-bit values widen into 4 bytes a cell;
+/// the initial flow is formed a direction at a time as well (`FluidSolver::set_uniform_flow`).
 const GPU_CHECKPOINT_BYTES_PER_CELL: u64 = 4 * 4;
 
 /// Bytes of one wall link: the link record shared with WGSL, its force, and its owner.
@@ -214,9 +222,15 @@ impl MemoryEstimate {
             .saturating_add(self.bodies)
     }
 
-    /// The fluid of `cells` lattice cells stored at `value_bytes` per population.
-    pub fn fluid(cells: u64, value_bytes: u64) -> Self {
-        let per_cell = 2 * Q as u64 * value_bytes + FIELD_BYTES_PER_CELL;
+    /// The fluid of `cells` lattice cells stored at `value_bytes` per population, with its fields
+    /// on the host when the run `reads_fields`.
+    pub fn fluid(cells: u64, value_bytes: u64, reads_fields: bool) -> Self {
+        let fields = if reads_fields {
+            FIELD_BYTES_PER_CELL
+        } else {
+            0
+        };
+        let per_cell = 2 * Q as u64 * value_bytes + MASK_BYTES_PER_CELL + fields;
         Self {
             fluid: cells.saturating_mul(per_cell),
             // A checkpoint is written from the lattice in place; resuming reads one direction
@@ -226,12 +240,17 @@ impl MemoryEstimate {
         }
     }
 
-    /// The host side of a GPU run's fluid of `cells` cells: the masks and the field read-backs
-    /// (the populations are on the device), and what populations pass through one direction at
-    /// a time (`GPU_CHECKPOINT_BYTES_PER_CELL`).
-    pub fn gpu_host(cells: u64) -> Self {
+    /// The host side of a GPU run's fluid of `cells` cells: the masks, the field read-backs when
+    /// the run `reads_fields` (the populations are on the device), and what populations pass
+    /// through one direction at a time (`GPU_CHECKPOINT_BYTES_PER_CELL`).
+    pub fn gpu_host(cells: u64, reads_fields: bool) -> Self {
+        let fields = if reads_fields {
+            GPU_HOST_FIELD_BYTES_PER_CELL
+        } else {
+            0
+        };
         Self {
-            fluid: cells.saturating_mul(GPU_HOST_FIELD_BYTES_PER_CELL),
+            fluid: cells.saturating_mul(GPU_HOST_MASK_BYTES_PER_CELL + fields),
             checkpoint: cells.saturating_mul(GPU_CHECKPOINT_BYTES_PER_CELL),
             ..Self::default()
         }
@@ -245,8 +264,9 @@ impl MemoryEstimate {
 
     /// Adds what coupling bodies of `nodes` nodes to a lattice of `cells` cells needs: per cell
     /// the covered-cell index and the masks the coupling and the backend keep (10 bytes), per
-    /// body node its share of the moving links, their records, forces and owners and the
-    /// crossings they are found from (about ten links of 1 KiB together), counted with the bodies.
+    /// body node its share of the moving links, their records, forces and owners, the crossings
+    /// they are found from and the link search's scratch (5,000 bytes, measured), counted with
+    /// the bodies.
     pub fn with_coupling(mut self, cells: u64, nodes: u64) -> Self {
         self.bodies = self
             .bodies
@@ -269,9 +289,15 @@ impl MemoryEstimate {
 /// Host bytes per lattice cell of a coupled run: the covered-cell slot (4), the mask copies of the
 /// coupling and of the backend (2) and the per-cell direction bits of the link check (4).
 const COUPLING_BYTES_PER_CELL: u64 = 10;
-/// Host bytes per body node of a coupled run: about ten moving links of 32 bytes, their force
-/// (16), owner (24) and reflected population (8), and the crossings found for them (two of 48).
-const COUPLING_BYTES_PER_NODE: u64 = 10 * (32 + 16 + 24 + 8 + 96);
+/// Host bytes per body node of a coupled run, measured: the 16 x 16 and the 8 x 8 array of the
+/// thesis's cilia (496 nodes each) in the same 480 x 102 x 480 lattice peaked 456 MiB apart
+/// (`/usr/bin/time -v`, 2 steps), 5,020 bytes a node of the 192 cilia between them, of which
+/// the node and its springs take 354; the rest, 4,670, rounded up here. It is about ten moving
+/// links of 32 bytes, their force (16), owner (24) and reflected population (8), the crossings
+/// found for them (two of 48), and the scratch the link search keeps between steps: the chunks'
+/// crossings, the assembly's runs, the table of nearest crossings (twice the next power of two
+/// of their count) and the triangles.
+const COUPLING_BYTES_PER_NODE: u64 = 5_000;
 
 /// Memory this process may still allocate, if known: the least of the machine's available
 /// memory (MemAvailable), the address-space limit (`ulimit -v`) less what the process already
@@ -333,7 +359,7 @@ mod tests {
 
     #[test]
     fn a_memory_estimate_saturates_instead_of_wrapping() {
-        let m = MemoryEstimate::fluid(u64::MAX / 3, 8).with_bodies(u64::MAX, u64::MAX);
+        let m = MemoryEstimate::fluid(u64::MAX / 3, 8, true).with_bodies(u64::MAX, u64::MAX);
         assert_eq!(m.total(), u64::MAX);
     }
 

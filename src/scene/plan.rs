@@ -149,27 +149,59 @@ fn host_lattice(
     cells: u64,
     backend: BackendChoice,
     precision: Option<Precision>,
+    reads_fields: bool,
 ) -> MemoryEstimate {
     match backend {
-        BackendChoice::Gpu => MemoryEstimate::gpu_host(cells),
+        BackendChoice::Gpu => MemoryEstimate::gpu_host(cells, reads_fields),
         // 16-bit storage runs on the GPU whatever `auto` finds.
-        BackendChoice::Auto if precision == Some(Precision::F16) => MemoryEstimate::gpu_host(cells),
-        BackendChoice::Cpu | BackendChoice::Auto => {
-            MemoryEstimate::fluid(cells, precision.unwrap_or(Precision::F64).bytes() as u64)
+        BackendChoice::Auto if precision == Some(Precision::F16) => {
+            MemoryEstimate::gpu_host(cells, reads_fields)
         }
+        BackendChoice::Cpu | BackendChoice::Auto => MemoryEstimate::fluid(
+            cells,
+            precision.unwrap_or(Precision::F64).bytes() as u64,
+            reads_fields,
+        ),
     }
+}
+
+/// Whether a scene as written asks for anything that reads the fields back (snapshots, sampling
+/// planes, tracers), before its values are checked: what the first memory checks plan for.
+fn scene_reads_fields(scene: &super::Scene) -> bool {
+    scene.output.fields_every != 0
+        || scene
+            .measurements
+            .as_ref()
+            .is_some_and(|m| !m.planes.is_empty() || !m.tracers.is_empty())
 }
 
 impl Plan {
     /// This plan's memory estimate on `backend`, which a command line may choose over the
     /// scene's: the links and bodies are the same on every backend, the fluid's share is not.
     pub fn memory_on(&self, backend: BackendChoice) -> MemoryEstimate {
-        let lattice = host_lattice(self.layout.grid.cells() as u64, backend, self.precision);
+        let lattice = host_lattice(
+            self.layout.grid.cells() as u64,
+            backend,
+            self.precision,
+            self.reads_fields(),
+        );
         MemoryEstimate {
             fluid: lattice.fluid,
             checkpoint: lattice.checkpoint,
             ..self.memory
         }
+    }
+
+    /// Whether the run may read the fields back: for snapshots, or for the planes and tracers of
+    /// its measurements (counted whether or not the bodies beat, as the scene check counts them
+    /// before it knows). The guard, the diagnostics and the last step's check need no fields on
+    /// the host.
+    pub fn reads_fields(&self) -> bool {
+        self.fields_every > 0
+            || self
+                .measurements
+                .as_ref()
+                .is_some_and(|m| !m.planes.is_empty() || !m.tracers.is_empty())
     }
 
     /// Refuses this plan on `backend` if its estimate there exceeds what this process may still
@@ -349,7 +381,7 @@ impl Plan {
             .backend
             .parse()
             .map_err(|e: String| check.invalid("run.backend", format!("\"{}\"", r.backend), e))?;
-        let lattice = host_lattice(cells, backend, f.precision);
+        let lattice = host_lattice(cells, backend, f.precision, scene_reads_fields(s));
         check_memory(&check, "domain.size", &lattice, "reduce domain.size")?;
         let layout = Layout::new(size, periodic, wall_velocity);
         let shapes = super::geometry::plan_obstacles(&check, &s.obstacles, &layout)?;
@@ -490,7 +522,7 @@ impl Plan {
             None => None,
         };
 
-        Ok(Plan {
+        let mut plan = Plan {
             name,
             layout,
             shapes,
@@ -516,7 +548,12 @@ impl Plan {
             measurements,
             memory,
             warnings,
-        })
+        };
+        // The checks above planned the fields from the scene as written; the plan's own count is
+        // the same or smaller (never larger), so nothing checked above needs checking again.
+        plan.memory = plan.memory_on(backend);
+        debug_assert!(plan.memory.total() <= memory.total());
+        Ok(plan)
     }
 
     /// Where this run's checkpoints go: next to the results file, `<stem>.ckpt.h5`.
