@@ -304,3 +304,54 @@ fn every_truncation_flip_and_resealed_edit_of_a_checkpoint_is_refused() -> Resul
     assert_eq!(tally.refused, tally.cases - 1);
     Ok(())
 }
+
+/// A run's checkpoint as the run writes it (the populations streamed from the backend, one
+/// direction at a time) is the same file, byte for byte, as one written from a held copy of the
+/// same state; resuming reads it back direction by direction into a state equal to the one
+/// written; and a resealed edit that puts a NaN in direction 11 is refused while it is read,
+/// naming the population, not taken into the run.
+#[test]
+fn a_run_streams_its_checkpoint_and_refuses_a_bad_population_while_resuming() -> Result<()> {
+    use ciliasim::output::{open_checkpoint, write_checkpoint_out};
+    use ciliasim::scene::plan::BackendChoice;
+    use ciliasim::scene::{Plan, SceneSource};
+    use ciliasim::sim::{Simulation, open_backend};
+    let text = "[domain]\nsize = [7, 5, 3]\n[fluid]\ntau = 0.8\nprecision = \"f32\"\n\
+                body_force = [1e-5, 0.0, 0.0]\n[run]\nsteps = 20\n";
+    let simulation = || -> Result<Simulation> {
+        let src = SceneSource::parse(text, "stream.toml")?;
+        let plan = Plan::from_scene(&src)?;
+        let fluid = open_backend(&plan, BackendChoice::Cpu)?;
+        Ok(Simulation::new(plan, fluid)?)
+    };
+    let mut sim = simulation()?;
+    for _ in 0..5 {
+        sim.step()?;
+    }
+    let dir = tempfile::tempdir()?;
+    let (streamed, held) = (dir.path().join("s.ckpt.h5"), dir.path().join("h.ckpt.h5"));
+    sim.check_for_checkpoint()?;
+    sim.with_checkpoint_out(text, |ck| write_checkpoint_out(&streamed, ck))?;
+    let copy = sim.checkpoint(text)?;
+    write_checkpoint(&held, &copy)?;
+    assert_eq!(std::fs::read(&streamed)?, std::fs::read(&held)?);
+
+    let layout = sim.checkpoint_layout(text);
+    let mut resumed = simulation()?;
+    resumed.restore_from(&open_checkpoint(&streamed, &layout)?)?;
+    assert_eq!(resumed.checkpoint(text)?, copy);
+
+    let cells = copy.populations.len() / 19;
+    edit(&streamed, |f| {
+        let d = f.dataset("populations")?;
+        let mut v: Vec<f64> = d.read_raw()?;
+        v[11 * cells + 4] = f64::NAN;
+        d.write_raw(&v)
+    })?;
+    let err = simulation()?
+        .restore_from(&open_checkpoint(&streamed, &layout)?)
+        .err()
+        .context("a NaN population should be refused")?;
+    assert!(err.to_string().contains("population 11 of cell 4"), "{err}");
+    Ok(())
+}
