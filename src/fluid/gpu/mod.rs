@@ -727,7 +727,11 @@ impl FluidSolver for GpuFluid {
     }
 
     fn describe(&self) -> String {
-        format!("gpu (f32, {})", self.gpu.adapter())
+        let kept = match self.layout.storage {
+            Storage::F32 => "f32",
+            Storage::F16 => "16-bit storage, f32 arithmetic",
+        };
+        format!("gpu ({kept}, {})", self.gpu.adapter())
     }
 
     fn precision(&self) -> &'static str {
