@@ -103,7 +103,7 @@ pub const MOMENTS: usize = Q;
 /// `MRT_NORMS` (checked in the tests below).
 pub const MRT_BASIS: [[i32; Q]; MOMENTS] = mrt_basis();
 
-/// sum_i MRT_BASIS[k][i]^2, the diagonal of M M^T (the paper's normalisation of each moment).
+/// `sum_i MRT_BASIS[k][i]^2`, the diagonal of M M^T (the paper's normalisation of each moment).
 pub const MRT_NORMS: [i32; MOMENTS] = mrt_norms();
 
 /// Moments of odd parity in c (j, q and m): `MRT_BASIS[k][OPPOSITE[i]] = -MRT_BASIS[k][i]`; the

@@ -248,7 +248,7 @@ impl CrossingTable {
     }
 
     /// [`CrossingTable::insert`] of each of `crossings` in order, with the home slot of the
-    /// crossing [`PREFETCH_AHEAD`] on asked for meanwhile (the result is that of the inserts).
+    /// crossing `PREFETCH_AHEAD` on asked for meanwhile (the result is that of the inserts).
     pub fn insert_all(&mut self, crossings: &[Crossing]) {
         for (i, c) in crossings.iter().enumerate() {
             if let Some(ahead) = crossings.get(i + PREFETCH_AHEAD)

@@ -74,8 +74,8 @@ pub struct Scene {
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct UnitsConfig {
-    /// The reference length in cells (default: the radius of particle[0], else cilia.length,
-    /// else domain.size[1]).
+    /// The reference length in cells (default: the radius of `particle[0]`, else `cilia.length`,
+    /// else `domain.size[1]`).
     #[serde(default)]
     pub reference_length: Option<f64>,
     /// Metres the reference length stands for (default 1e-5, a 10 micrometre particle radius).
@@ -376,7 +376,7 @@ fn default_guard() -> i64 {
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct OutputConfig {
-    /// HDF5 file (default "<scene name>.h5" in the working directory); an XDMF sidecar with the
+    /// HDF5 file (default `"<scene name>.h5"` in the working directory); an XDMF sidecar with the
     /// same stem is written next to it when fields are recorded.
     #[serde(default)]
     pub file: Option<PathBuf>,
@@ -463,7 +463,7 @@ pub enum SceneError {
 pub struct SceneSource {
     pub scene: Scene,
     pub text: String,
-    /// The file name for messages ("<default scene>" for the embedded one).
+    /// The file name for messages (`"<default scene>"` for the embedded one).
     pub origin: String,
 }
 

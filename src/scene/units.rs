@@ -23,7 +23,7 @@ pub const DENSITY_RANGE_KG_M3: (f64, f64) = (1e-6, 1e6);
 #[derive(Clone, Debug, PartialEq)]
 pub struct PhysicalScale {
     pub units: Units,
-    /// The reference in words, for example "particle[0].radius = 10 cells".
+    /// The reference in words, for example `"particle[0].radius = 10 cells"`.
     pub reference: String,
     /// The reference length in cells.
     pub reference_length: f64,

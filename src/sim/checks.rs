@@ -73,7 +73,7 @@ impl Simulation {
 
 impl Simulation {
     /// The diagnostics of the current step and the stability guard, from the backend's own
-    /// reduction ([`FluidSolver::guard_stats`]): on the GPU a few numbers per 256 cells are read
+    /// reduction ([`crate::fluid::FluidSolver::guard_stats`]): on the GPU a few numbers per 256 cells are read
     /// back instead of the fields. The same checks as [`Simulation::diagnostics`], with the same
     /// messages; use that one when the fields are needed anyway (a snapshot).
     pub fn guard(&mut self) -> Result<Diagnostics, SimError> {

@@ -73,7 +73,7 @@ pub struct SolidStage {
 }
 
 impl SolidStage {
-    /// Builds the bodies of a plan in a box of `lengths` (walls at y = 0 and y = lengths[1]).
+    /// Builds the bodies of a plan in a box of `lengths` (walls at y = 0 and y = `lengths[1]`).
     pub fn new(
         plan: &BodiesPlan,
         lengths: [f64; 3],

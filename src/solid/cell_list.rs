@@ -182,7 +182,7 @@ impl CellList {
     }
 
     /// Calls `visit(j, d, r)` for every binned point j (of `points`, the slice given to
-    /// `rebuild`) with r = |d| < cutoff, where d = query - points[j] by the minimum image.
+    /// `rebuild`) with r = |d| < cutoff, where d = `query - points[j]` by the minimum image.
     pub fn for_each_near(
         &self,
         points: &[DVec3],

@@ -130,7 +130,7 @@ fn invalid(reason: String) -> SolidError {
 }
 
 /// Where the cilia stand: `count[0]` along x by `count[1]` along z, `spacing` apart, the first
-/// base centre at `origin` (normally on the wall, origin[1] = 0).
+/// base centre at `origin` (normally on the wall, `origin[1] = 0`).
 #[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SquarePattern {

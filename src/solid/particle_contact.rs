@@ -14,7 +14,7 @@ use super::{CellList, ChannelWalls, Cilium, MorseContact, ShellParticle, SolidEr
 #[derive(Clone, Debug)]
 pub struct ParticleContact {
     morse: MorseContact,
-    /// The walls at y = 0 and y = lengths[1]; none when y is periodic.
+    /// The walls at y = 0 and y = `lengths[1]`; none when y is periodic.
     walls: Option<ChannelWalls>,
     cells: CellList,
     cilium_points: Vec<DVec3>,
@@ -25,7 +25,7 @@ pub struct ParticleContact {
 
 impl ParticleContact {
     /// For a box of `lengths` (periodic along the axes marked), with walls at y = 0 and
-    /// y = lengths[1] unless y is periodic.
+    /// y = `lengths[1]` unless y is periodic.
     pub fn new(
         morse: MorseContact,
         lengths: [f64; 3],

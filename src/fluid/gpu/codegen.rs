@@ -414,7 +414,7 @@ fn velocity_block() -> String {
         .into()
 }
 
-/// BGK / TRT with the Guo force (twin of `collide::collide_two_rate`), pair by pair (i, OPPOSITE[i]).
+/// BGK / TRT with the Guo force (twin of `collide::collide_two_rate`), pair by pair (`(i, OPPOSITE[i])`).
 fn collide_two_rate() -> String {
     let mut s = moments();
     s.push_str(&velocity_block());
@@ -841,7 +841,7 @@ fn collide_mrt() -> String {
     s
 }
 
-/// Switch functions giving c_i, w_i and OPPOSITE[i] for a run-time direction.
+/// Switch functions giving c_i, w_i and `OPPOSITE[i]` for a run-time direction.
 fn lattice_functions() -> String {
     let mut s = String::from(
         "// Generated from src/lattice.rs.\nfn lattice_velocity(i: u32) -> vec3<f32> {\n    switch i {\n",

@@ -192,8 +192,8 @@ impl Download {
 /// is already mapped, unmaps it, and the step's own command buffer copies them to the device; the
 /// slot is re-mapped asynchronously once that submission is done. The link forces and node
 /// exchanges are copied into a read-back buffer by the same command buffer and mapped
-/// asynchronously; [`MovingExchange::read`] waits for that one submission, the only wait of a
-/// coupled step. Capacities are a quarter above what was asked for when they grow, never the next
+/// asynchronously; [`MovingExchange::finish_readback`] waits for that one submission, the only
+/// wait of a coupled step. Capacities are a quarter above what was asked for when they grow, never the next
 /// power of two, and are checked against the adapter's storage binding limit.
 pub struct MovingExchange {
     /// Counts of the step (UNIFORM | COPY_DST).
