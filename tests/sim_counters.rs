@@ -471,8 +471,8 @@ fn measurements_without_planes_or_tracers_read_no_fields() {
 /// With a plane and tracers, each sampling stage runs at exactly the steps
 /// `measurements.fields_every = 7` makes due: 7, 14, ..., 63, floor(65 / 7) = 9 of them. Both
 /// stages share one field read-back a step, and the last step (65, not a multiple of 7) reads
-/// none for its whole-state check (the guard's reduction): 9 read-backs. Each period of 30 steps holds
-/// the samples at 7, 14, 21, 28 (the first) and 35, 42, 49, 56 (the second), so every cell of the
+/// none for its whole-state check (the guard's reduction): 9 read-backs. Each period of 30
+/// steps holds the samples at 7, 14, 21, 28 (the first) and 35, 42, 49, 56 (the second), so every cell of the
 /// plane, all fluid since the cilium is not coupled, has 4 samples in each period's record. The
 /// tracer positions are written with the body records (every 20 steps): at 20, 40 and 60; the
 /// bodies also at step 0.

@@ -399,9 +399,10 @@ pub trait FluidSolver {
     ) -> Result<(), FluidError>;
     /// Overwrites the population deviations direction by direction: `fill(i, slot)` writes
     /// direction i (in the layout of [`FluidSolver::visit_directions`]) into `slot`, for i = 0,
-    /// 1, ..., 18, until it breaks. The CPU lends its lattice in place; the GPU holds one device
-    /// buffer's stored bytes at a time. A fill that breaks off leaves the lattice partly
-    /// overwritten, for the caller to discard.
+    /// 1, ..., 18, until it breaks. The CPU lends its lattice in place; the GPU holds one
+    /// direction's values and stored bytes at a time (two directions' bytes for 16-bit storage
+    /// of an odd cell count). A fill that breaks off leaves the lattice partly overwritten, for
+    /// the caller to discard.
     fn load_directions(
         &mut self,
         fill: &mut dyn FnMut(usize, DirectionSlot<'_>) -> ControlFlow<()>,

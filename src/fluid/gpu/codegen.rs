@@ -414,7 +414,8 @@ fn velocity_block() -> String {
         .into()
 }
 
-/// BGK / TRT with the Guo force (twin of `collide::collide_two_rate`), pair by pair (`(i, OPPOSITE[i])`).
+/// BGK / TRT with the Guo force (twin of `collide::collide_two_rate`), pair by pair
+/// (`(i, OPPOSITE[i])`).
 fn collide_two_rate() -> String {
     let mut s = moments();
     s.push_str(&velocity_block());

@@ -193,8 +193,8 @@ impl Download {
 /// slot is re-mapped asynchronously once that submission is done. The link forces and node
 /// exchanges are copied into a read-back buffer by the same command buffer and mapped
 /// asynchronously; [`MovingExchange::finish_readback`] waits for that one submission, the only
-/// wait of a coupled step. Capacities are a quarter above what was asked for when they grow, never the next
-/// power of two, and are checked against the adapter's storage binding limit.
+/// wait of a coupled step. Capacities are a quarter above what was asked for when they grow,
+/// never the next power of two, and are checked against the adapter's storage binding limit.
 pub struct MovingExchange {
     /// Counts of the step (UNIFORM | COPY_DST).
     pub params: wgpu::Buffer,
