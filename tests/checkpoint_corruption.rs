@@ -330,8 +330,8 @@ fn a_run_streams_its_checkpoint_and_refuses_a_bad_population_while_resuming() ->
     }
     let dir = tempfile::tempdir()?;
     let (streamed, held) = (dir.path().join("s.ckpt.h5"), dir.path().join("h.ckpt.h5"));
-    sim.check_for_checkpoint()?;
-    sim.with_checkpoint_out(text, |ck| write_checkpoint_out(&streamed, ck))?;
+    let arrays = sim.check_for_checkpoint()?;
+    sim.with_checkpoint_out(text, &arrays, |ck| write_checkpoint_out(&streamed, ck))?;
     let copy = sim.checkpoint(text)?;
     write_checkpoint(&held, &copy)?;
     assert_eq!(std::fs::read(&streamed)?, std::fs::read(&held)?);

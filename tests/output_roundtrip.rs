@@ -412,7 +412,7 @@ fn a_checkpoint_whose_populations_fail_on_the_way_leaves_the_previous_one_whole(
                 time: 20.0,
                 size: GEOMETRY.size,
                 populations: &mut Faulty { cells, fault },
-                arrays: Default::default(),
+                arrays: &Default::default(),
                 scene_text: &good.scene_text,
             },
         )

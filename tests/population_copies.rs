@@ -297,7 +297,7 @@ fn checkpoints_stream_out_of_and_back_into_every_backend_exactly() {
                 time: 3.0,
                 size: [grid.nx, grid.ny, grid.nz],
                 populations: &mut ciliasim::sim::FluidPopulations(fluid.as_mut()),
-                arrays: Default::default(),
+                arrays: &Default::default(),
                 scene_text: text,
             },
         )

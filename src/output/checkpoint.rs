@@ -85,7 +85,7 @@ pub fn write_checkpoint(path: &Path, checkpoint: &Checkpoint) -> Result<(), Outp
             time: checkpoint.time,
             size: checkpoint.size,
             populations: &mut held,
-            arrays: checkpoint.arrays.clone(),
+            arrays: &checkpoint.arrays,
             scene_text: &checkpoint.scene_text,
         },
     )
@@ -239,7 +239,7 @@ fn write_hdf5(
     }
     if !checkpoint.arrays.is_empty() {
         let arrays = file.create_group("arrays").map_err(write_err("/arrays"))?;
-        for (name, values) in &checkpoint.arrays {
+        for (name, values) in checkpoint.arrays {
             if name.is_empty() || name.contains('/') || name == "." || name == ".." {
                 return Err(OutputError::BadName {
                     path: path.to_path_buf(),

@@ -147,7 +147,7 @@ pub struct CheckpointOut<'a> {
     /// Cells along x, y, z.
     pub size: [usize; 3],
     pub populations: &'a mut dyn PopulationSource,
-    pub arrays: std::collections::BTreeMap<String, Vec<f64>>,
+    pub arrays: &'a std::collections::BTreeMap<String, Vec<f64>>,
     pub scene_text: &'a str,
 }
 

@@ -2,7 +2,7 @@
 //! backend's own reduction, and the check of the whole state (fields and populations) that the
 //! last step and every checkpoint pass.
 
-use super::{Diagnostics, SimError, Simulation};
+use super::{BodyState, Diagnostics, SimError, Simulation};
 use crate::fluid::Fields;
 
 impl Simulation {
@@ -131,10 +131,16 @@ impl Simulation {
     /// [`Simulation::diagnostics`] and every population finite and within [`POPULATION_BOUND`].
     pub fn check_state(&mut self) -> Result<(Diagnostics, Fields), SimError> {
         let checked = self.diagnostics()?;
+        self.check_populations()?;
+        Ok(checked)
+    }
+
+    /// Every population finite and within [`POPULATION_BOUND`], searched where the backend keeps
+    /// them (in place, or direction by direction).
+    fn check_populations(&mut self) -> Result<(), SimError> {
         let bound = POPULATION_BOUND * self.plan.rho0;
         let outside = self.fluid.population_outside(bound)?;
-        self.population_error(outside)?;
-        Ok(checked)
+        self.population_error(outside)
     }
 
     /// [`Simulation::check_state`] with the field checks from the backend's reduction
@@ -143,9 +149,7 @@ impl Simulation {
     /// records no snapshot.
     pub fn check_state_by_guard(&mut self) -> Result<Diagnostics, SimError> {
         let checked = self.guard()?;
-        let bound = POPULATION_BOUND * self.plan.rho0;
-        let outside = self.fluid.population_outside(bound)?;
-        self.population_error(outside)?;
+        self.check_populations()?;
         Ok(checked)
     }
 
@@ -155,16 +159,19 @@ impl Simulation {
         &mut self,
         scene_text: &str,
     ) -> Result<crate::output::Checkpoint, SimError> {
-        self.check_for_checkpoint()?;
-        self.checkpoint(scene_text)
+        let arrays = self.check_for_checkpoint()?;
+        self.checkpoint_with(scene_text, arrays)
     }
 
     /// The whole stability guard on the state a checkpoint would keep: the field checks (by the
     /// backend's reduction, [`Simulation::guard`], so the GPU reads no fields back), every
     /// population (searched in place or direction by direction, no copy) and every body state.
-    pub fn check_for_checkpoint(&mut self) -> Result<(), SimError> {
+    /// Returns the body states it checked, for the checkpoint to keep
+    /// ([`Simulation::with_checkpoint_out`]).
+    pub fn check_for_checkpoint(&mut self) -> Result<BodyState, SimError> {
         self.check_state_by_guard()?;
-        for (name, values) in self.body_state() {
+        let arrays = self.body_state();
+        for (name, values) in &arrays {
             if let Some(v) = values.iter().find(|v| !v.is_finite()) {
                 return Err(SimError::Unstable {
                     step: self.step,
@@ -172,7 +179,7 @@ impl Simulation {
                 });
             }
         }
-        Ok(())
+        Ok(arrays)
     }
 
     /// What a checkpoint of this run must hold, for [`crate::output::read_checkpoint`].

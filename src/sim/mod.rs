@@ -186,6 +186,10 @@ pub type MovingExchange<'a> = (&'a [[f64; 3]], &'a [[f64; 4]]);
 /// directions as [`FluidSolver::visit_directions`] hands them over.
 pub struct FluidPopulations<'a>(pub &'a mut dyn FluidSolver);
 
+/// The body states of a checkpoint by name (node positions and velocities, the coupling's
+/// covered cells and last forces).
+pub type BodyState = std::collections::BTreeMap<String, Vec<f64>>;
+
 impl crate::output::PopulationSource for FluidPopulations<'_> {
     fn directions(&self) -> usize {
         crate::lattice::Q
@@ -396,19 +400,29 @@ impl Simulation {
     /// copy of the populations held (for tests and tools; a run writes its checkpoints through
     /// [`Simulation::with_checkpoint_out`], which holds none).
     pub fn checkpoint(&mut self, scene_text: &str) -> Result<crate::output::Checkpoint, SimError> {
+        let arrays = self.body_state();
+        self.checkpoint_with(scene_text, arrays)
+    }
+
+    /// [`Simulation::checkpoint`] keeping the body states `arrays`, already taken.
+    fn checkpoint_with(
+        &mut self,
+        scene_text: &str,
+        arrays: BodyState,
+    ) -> Result<crate::output::Checkpoint, SimError> {
         let g = self.plan.layout.grid;
         Ok(crate::output::Checkpoint {
             step: self.step,
             time: self.step as f64,
             size: [g.nx, g.ny, g.nz],
             populations: self.fluid.stored_populations()?,
-            arrays: self.body_state(),
+            arrays,
             scene_text: scene_text.into(),
         })
     }
 
     /// The body states a checkpoint keeps, by name.
-    pub(crate) fn body_state(&self) -> std::collections::BTreeMap<String, Vec<f64>> {
+    fn body_state(&self) -> BodyState {
         let mut arrays = std::collections::BTreeMap::new();
         if let Some(solids) = &self.solids {
             arrays.extend(solids.state());
@@ -425,15 +439,15 @@ impl Simulation {
 
     /// Hands `write` this run's checkpoint with the populations streamed from the fluid backend
     /// one direction at a time ([`FluidSolver::visit_directions`]): what [`Simulation::checkpoint`]
-    /// holds, without the copy of the lattice. Check the state first
-    /// ([`Simulation::check_for_checkpoint`]).
+    /// holds, without the copy of the lattice. `arrays` are the body states that
+    /// [`Simulation::check_for_checkpoint`] checked just before.
     pub fn with_checkpoint_out<R>(
         &mut self,
         scene_text: &str,
+        arrays: &BodyState,
         write: impl FnOnce(&mut crate::output::CheckpointOut) -> R,
     ) -> R {
         let g = self.plan.layout.grid;
-        let arrays = self.body_state();
         let mut source = FluidPopulations(self.fluid.as_mut());
         write(&mut crate::output::CheckpointOut {
             step: self.step,

@@ -367,12 +367,13 @@ impl RunState {
     /// stability guard.
     fn checkpoint(&mut self, sink: &mut dyn RunSink) -> Result<(), RunError> {
         let step = self.sim.step_count();
-        self.sim
+        let arrays = self
+            .sim
             .check_for_checkpoint()
             .map_err(|source| RunError::Unkept { step, source })?;
         let written = self
             .sim
-            .with_checkpoint_out(&self.scene_text, |ck| sink.checkpoint(ck));
+            .with_checkpoint_out(&self.scene_text, &arrays, |ck| sink.checkpoint(ck));
         record(written, "checkpoint", step)
     }
 }
