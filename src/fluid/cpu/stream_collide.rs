@@ -436,6 +436,16 @@ fn stream_collide_row<T: Real, K: ChunkCollision<T>, const L: usize>(
     let fluid_row = !any_set(&solid[base..base + nx]);
     let mut x0 = 0;
     while x0 < nx {
+        if x0 + L > nx && nx > L {
+            // A row longer than a chunk but not a whole number of them ends with a whole chunk
+            // that overlaps the one before it, instead of a short one: its copies and stores
+            // then have a constant length (a short chunk's were calls of `memcpy` and one
+            // scalar store per cell and direction: 5 % of the deposition cell's fluid step,
+            // 60-cell rows). The cells it shares with the chunk before are computed again from
+            // the same sources by the same operations, so they are stored again with the
+            // values they already hold.
+            x0 = nx - L;
+        }
         let len = L.min(nx - x0);
         let cell0 = base + x0;
         if fluid_row && x0 > 0 && x0 + L < nx {
