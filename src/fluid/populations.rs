@@ -164,16 +164,33 @@ impl Widen for f32 {
 }
 
 /// The first of `values` (index and value, widened) that is not finite or has a magnitude above
-/// `bound`, searched in parallel from a million values on, with the same answer as a plain scan.
+/// `bound`, with the same answer as a plain scan.
+///
+/// The values are searched in blocks of [`SEARCH_BLOCK`], in parallel over the blocks from a
+/// million values on: a block is tested whole by a loop without early exit, which vectorises, and
+/// only the first block that holds an offending value is searched value by value. A parallel
+/// search value by value (rayon's `position_first` over the values) tested the shared best match
+/// before every value: 5.7 s of CPU time for the 16 x 16 array's 437 million populations, where
+/// reading them takes a tenth of a second.
 pub fn first_outside<T: Widen>(values: &[T], bound: f64) -> Option<(usize, f64)> {
     use rayon::prelude::*;
     let bad = |g: f64| !(g.is_finite() && g.abs() <= bound);
-    values
-        .par_iter()
-        .with_min_len(1 << 20)
-        .position_first(|g| bad(g.widen()))
-        .map(|i| (i, values[i].widen()))
+    let any_bad = |block: &[T]| block.iter().fold(false, |acc, g| acc | bad(g.widen()));
+    let block = values
+        .par_chunks(SEARCH_BLOCK)
+        .with_min_len((1 << 20) / SEARCH_BLOCK)
+        .position_first(any_bad)?;
+    let start = block * SEARCH_BLOCK;
+    let i = start
+        + values[start..]
+            .iter()
+            .position(|g| bad(g.widen()))
+            .expect("the block holds an offending value");
+    Some((i, values[i].widen()))
 }
+
+/// Values per block of [`first_outside`]'s search.
+const SEARCH_BLOCK: usize = 1 << 14;
 
 #[cfg(test)]
 mod tests {
@@ -183,7 +200,7 @@ mod tests {
     /// the parallel range as in the serial one.
     #[test]
     fn first_outside_finds_the_first_bad_value() {
-        for n in [10usize, 3 << 20] {
+        for n in [10usize, 3 << 20, SEARCH_BLOCK, SEARCH_BLOCK + 1] {
             let mut v = vec![0.25_f64; n];
             assert_eq!(first_outside(&v, 1.0), None);
             v[n - 1] = f64::NAN;
@@ -196,6 +213,51 @@ mod tests {
             // The bound itself is allowed.
             let edge = vec![1.0_f32, -1.0];
             assert_eq!(first_outside(&edge, 1.0), None);
+        }
+    }
+
+    /// The block search gives the plain scan's answer wherever the offending values lie: at a
+    /// block's first or last value, at either end of the values, several in one block, and one in
+    /// each of several blocks searched in parallel, in both precisions.
+    #[test]
+    fn the_block_search_gives_the_plain_scan() {
+        let n = 3 << 20;
+        let b = SEARCH_BLOCK;
+        let placements: [&[usize]; 8] = [
+            &[0],
+            &[n - 1],
+            &[b - 1],
+            &[b],
+            &[7 * b - 1, 7 * b],
+            &[5 * b + 3, 5 * b + 2, 5 * b + 9],
+            &[n - 2, 100 * b + 17, 150 * b],
+            &[40 * b + 1, 39 * b + b - 1, n / 2],
+        ];
+        let plain = |v: &[f64]| {
+            v.iter()
+                .position(|g| !(g.is_finite() && g.abs() <= 1.0))
+                .map(|i| (i, v[i]))
+        };
+        for (k, at) in placements.iter().enumerate() {
+            let mut v = vec![-0.5_f64; n];
+            for (j, &i) in at.iter().enumerate() {
+                v[i] = [f64::NAN, 2.0, f64::NEG_INFINITY][j % 3];
+            }
+            let want = plain(&v);
+            assert!(want.is_some());
+            let got = first_outside(&v, 1.0);
+            assert_eq!(
+                format!("{got:?}"),
+                format!("{want:?}"),
+                "placement {k} in f64"
+            );
+            let v32: Vec<f32> = v.iter().map(|&g| g as f32).collect();
+            let got = first_outside(&v32, 1.0);
+            assert_eq!(
+                format!("{got:?}"),
+                format!("{want:?}"),
+                "placement {k} in f32"
+            );
         }
     }
 
