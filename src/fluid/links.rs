@@ -8,6 +8,7 @@
 use super::geometry::Shape;
 use super::{Grid, Link, NO_UPSTREAM};
 use crate::lattice::{C, Q};
+use rayon::prelude::*;
 
 /// How the scene's box maps onto the lattice.
 #[derive(Clone, Debug, PartialEq)]
@@ -110,61 +111,100 @@ pub struct StaticWalls {
 }
 
 /// Builds the solid mask (face layers and every node inside an obstacle) and one link for every
-/// (fluid cell, direction) whose neighbour is solid.
+/// (fluid cell, direction) whose neighbour is solid, in cell order and direction order.
+///
+/// Both passes go row by row (x lines) in parallel, and a cell's neighbours come from its
+/// coordinates, with the wrap of [`super::wrap`]: on the 16 x 16 array (23 million cells) the
+/// serial pass over the cells, with two integer divisions for each of 18 neighbours of every
+/// cell, took 8 of the 20 s of CPU time a one-step run took. The rows' links are joined in row
+/// order, so the list is the one the serial pass made.
 pub fn build_static_walls(layout: &Layout, shapes: &[Shape]) -> StaticWalls {
     let grid = layout.grid;
-    let n = grid.cells();
+    let (nx, ny) = (grid.nx, grid.ny);
+    let rows = grid.ny * grid.nz;
     let inside = |cell: usize| -> Option<usize> {
         let p = layout.position(cell);
         shapes
             .iter()
             .position(|s| s.contains(layout.nearest_image(p, s.anchor())))
     };
-    let solid: Vec<bool> = (0..n)
-        .map(|c| layout.face_of(c).is_some() || inside(c).is_some())
-        .collect();
-    let mut links = Vec::new();
-    let mut owner = Vec::new();
-    for cell in 0..n {
-        if solid[cell] {
-            continue;
-        }
-        for (i, c) in C.iter().enumerate().skip(1) {
-            let target = grid.offset(cell, *c);
-            if !solid[target] {
+    let mut solid = vec![false; grid.cells()];
+    if nx > 0 {
+        solid
+            .par_chunks_mut(nx)
+            .enumerate()
+            .for_each(|(row, flags)| {
+                for (x, flag) in flags.iter_mut().enumerate() {
+                    let c = row * nx + x;
+                    *flag = layout.face_of(c).is_some() || inside(c).is_some();
+                }
+            });
+    }
+    let solid = solid;
+    let row_links = |row: usize| -> (Vec<Link>, Vec<Option<usize>>) {
+        let (y, z) = (row % ny, row / ny);
+        let mut links = Vec::new();
+        let mut owner = Vec::new();
+        for x in 0..nx {
+            let cell = grid.index(x, y, z);
+            if solid[cell] {
                 continue;
             }
-            let up = grid.offset(cell, [-c[0], -c[1], -c[2]]);
-            let upstream = if solid[up] { NO_UPSTREAM } else { up as u32 };
-            let (q, velocity, who) = match layout.face_of(target) {
-                Some((axis, side)) if inside(target).is_none() => {
-                    (0.5, layout.wall_velocity[axis][side], None)
-                }
-                _ => {
-                    let k = inside(target).expect("a solid non-face cell lies in an obstacle");
-                    let from = layout.nearest_image(layout.position(cell), shapes[k].anchor());
-                    let to = [
-                        from[0] + c[0] as f64,
-                        from[1] + c[1] as f64,
-                        from[2] + c[2] as f64,
-                    ];
-                    (
-                        shapes[k].crossing(from, to).unwrap_or(0.5),
-                        [0.0; 3],
-                        Some(k),
-                    )
-                }
+            let step = |d: [i32; 3]| {
+                grid.index(
+                    super::wrap(x as i64 + d[0] as i64, nx),
+                    super::wrap(y as i64 + d[1] as i64, ny),
+                    super::wrap(z as i64 + d[2] as i64, grid.nz),
+                )
             };
-            links.push(Link {
-                cell: cell as u32,
-                dir: i as u32,
-                upstream,
-                target: target as u32,
-                wall_velocity: velocity.map(|v| v as f32),
-                q: q as f32,
-            });
-            owner.push(who);
+            for (i, c) in C.iter().enumerate().skip(1) {
+                let target = step(*c);
+                debug_assert_eq!(target, grid.offset(cell, *c));
+                if !solid[target] {
+                    continue;
+                }
+                let up = step([-c[0], -c[1], -c[2]]);
+                let upstream = if solid[up] { NO_UPSTREAM } else { up as u32 };
+                let (q, velocity, who) = match layout.face_of(target) {
+                    Some((axis, side)) if inside(target).is_none() => {
+                        (0.5, layout.wall_velocity[axis][side], None)
+                    }
+                    _ => {
+                        let k = inside(target).expect("a solid non-face cell lies in an obstacle");
+                        let from = layout.nearest_image(layout.position(cell), shapes[k].anchor());
+                        let to = [
+                            from[0] + c[0] as f64,
+                            from[1] + c[1] as f64,
+                            from[2] + c[2] as f64,
+                        ];
+                        (
+                            shapes[k].crossing(from, to).unwrap_or(0.5),
+                            [0.0; 3],
+                            Some(k),
+                        )
+                    }
+                };
+                links.push(Link {
+                    cell: cell as u32,
+                    dir: i as u32,
+                    upstream,
+                    target: target as u32,
+                    wall_velocity: velocity.map(|v| v as f32),
+                    q: q as f32,
+                });
+                owner.push(who);
+            }
         }
+        (links, owner)
+    };
+    let per_row: Vec<(Vec<Link>, Vec<Option<usize>>)> =
+        (0..rows).into_par_iter().map(row_links).collect();
+    let total: usize = per_row.iter().map(|(l, _)| l.len()).sum();
+    let mut links = Vec::with_capacity(total);
+    let mut owner = Vec::with_capacity(total);
+    for (l, o) in per_row {
+        links.extend(l);
+        owner.extend(o);
     }
     debug_assert!(links.iter().all(|l| (l.dir as usize) < Q));
     StaticWalls {
@@ -177,6 +217,77 @@ pub fn build_static_walls(layout: &Layout, shapes: &[Shape]) -> StaticWalls {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The row-parallel build gives the serial definition's mask and links, in its order: every
+    /// (fluid cell, direction) whose neighbour (by `Grid::offset`) is solid, cell by cell, on a
+    /// box walled on y and periodic on x and z, with a sphere across the periodic x boundary and
+    /// a cylinder, so that face links, obstacle links, wrapped neighbours and cells without an
+    /// upstream all occur.
+    #[test]
+    fn the_row_parallel_build_is_the_serial_definition() {
+        let layout = Layout::new([23, 17, 19], [true, false, true], [[[0.0; 3]; 2]; 3]);
+        let shapes = [
+            Shape::Sphere {
+                center: [1.0, 8.0, 9.5],
+                radius: 4.3,
+            },
+            Shape::Cylinder {
+                point: [14.0, 0.0, 6.0],
+                axis: [0.0, 1.0, 0.0],
+                radius: 2.2,
+            },
+        ];
+        let got = build_static_walls(&layout, &shapes);
+        let grid = layout.grid;
+        let inside = |cell: usize| {
+            let p = layout.position(cell);
+            shapes
+                .iter()
+                .position(|s| s.contains(layout.nearest_image(p, s.anchor())))
+        };
+        let solid: Vec<bool> = (0..grid.cells())
+            .map(|c| layout.face_of(c).is_some() || inside(c).is_some())
+            .collect();
+        assert_eq!(got.solid, solid);
+        let mut want = Vec::new();
+        for cell in (0..grid.cells()).filter(|&c| !solid[c]) {
+            for (i, c) in C.iter().enumerate().skip(1) {
+                let target = grid.offset(cell, *c);
+                if solid[target] {
+                    let up = grid.offset(cell, [-c[0], -c[1], -c[2]]);
+                    let upstream = if solid[up] { NO_UPSTREAM } else { up as u32 };
+                    want.push((cell as u32, i as u32, target as u32, upstream));
+                }
+            }
+        }
+        let links: Vec<_> = got
+            .links
+            .iter()
+            .map(|l| (l.cell, l.dir, l.target, l.upstream))
+            .collect();
+        assert_eq!(links, want);
+        assert_eq!(got.owner.len(), want.len());
+        let kinds = |f: &dyn Fn(&Link, &Option<usize>) -> bool| {
+            got.links
+                .iter()
+                .zip(&got.owner)
+                .filter(|(l, o)| f(l, o))
+                .count()
+        };
+        assert!(kinds(&|_, o| o.is_none()) > 0, "face links");
+        assert!(kinds(&|_, o| *o == Some(0)) > 0 && kinds(&|_, o| *o == Some(1)) > 0);
+        assert!(
+            kinds(&|l, _| l.upstream == NO_UPSTREAM) > 0,
+            "links without upstream"
+        );
+        assert!(
+            got.links.iter().any(|l| {
+                let (a, b) = (grid.coords(l.cell as usize), grid.coords(l.target as usize));
+                a[0].abs_diff(b[0]) > 1
+            }),
+            "links across the periodic x boundary"
+        );
+    }
 
     #[test]
     fn channel_walls_are_half_way_and_every_solid_neighbour_has_a_link() {
