@@ -4,8 +4,11 @@
 //! step is u = (sum_i c_i g_i* - F/2) / rho. Only called when output or coupling asks for fields.
 
 use super::Real;
+#[cfg(test)]
 use super::collide::moments;
 use crate::fluid::{Fields, Grid, GuardStats};
+use crate::lattice::C;
+#[cfg(test)]
 use crate::lattice::Q;
 use rayon::prelude::*;
 
@@ -17,15 +20,21 @@ pub fn update_fields<T: Real>(
     force: [f64; 3],
 ) -> Fields {
     let n = grid.cells();
-    let (density, velocity): (Vec<f64>, Vec<[f64; 3]>) = (0..n)
-        .into_par_iter()
-        .map(|c| cell_fields(n, solid, g, rho0, force, c))
-        .unzip();
+    let mut density = vec![0.0; n];
+    let mut velocity = vec![[0.0; 3]; n];
+    density
+        .par_chunks_mut(TASK_CELLS)
+        .zip(velocity.par_chunks_mut(TASK_CELLS))
+        .enumerate()
+        .for_each(|(k, (rho, u))| block_fields(n, solid, g, rho0, force, k * TASK_CELLS, rho, u));
     Fields { density, velocity }
 }
 
 /// Cells whose density and velocity [`guard_stats`] forms at a time (1.5 MiB of them).
 const GUARD_BLOCK: usize = 1 << 16;
+
+/// Cells a parallel task forms the fields of.
+const TASK_CELLS: usize = 4096;
 
 /// The guard's reduction of the fields [`update_fields`] gives, without holding them: density and
 /// velocity are formed in parallel a block of cells at a time and added in cell order, so the
@@ -39,24 +48,88 @@ pub fn guard_stats<T: Real>(
     force: [f64; 3],
 ) -> GuardStats {
     let n = grid.cells();
-    let mut block: Vec<(f64, [f64; 3])> = Vec::with_capacity(GUARD_BLOCK.min(n));
+    let mut rho = vec![0.0; GUARD_BLOCK.min(n)];
+    let mut u = vec![[0.0; 3]; GUARD_BLOCK.min(n)];
     let mut stats = GuardStats::start();
     for start in (0..n).step_by(GUARD_BLOCK) {
-        let end = (start + GUARD_BLOCK).min(n);
-        (start..end)
-            .into_par_iter()
-            .map(|c| cell_fields(n, solid, g, rho0, force, c))
-            .collect_into_vec(&mut block);
-        for (k, (rho, u)) in block.iter().enumerate() {
-            stats.add(start + k, solid[start + k], *rho, *u);
+        let len = GUARD_BLOCK.min(n - start);
+        rho[..len]
+            .par_chunks_mut(TASK_CELLS)
+            .zip(u[..len].par_chunks_mut(TASK_CELLS))
+            .enumerate()
+            .for_each(|(k, (rho, u))| {
+                block_fields(n, solid, g, rho0, force, start + k * TASK_CELLS, rho, u)
+            });
+        for k in 0..len {
+            stats.add(start + k, solid[start + k], rho[k], u[k]);
         }
     }
     stats.finish()
 }
 
+/// Cells whose moments [`block_fields`] forms together, as lanes: 16 f32 or f64 values of a
+/// direction, which the compiler adds with vector instructions.
+const LANES: usize = 16;
+
+/// Density and velocity of cells `start .. start + rho.len()` of a lattice of `n` cells into
+/// `rho` and `u` (rest density and no velocity in a solid cell).
+///
+/// The cells go `LANES` at a time: each direction's values of those cells are one run of the
+/// structure-of-arrays lattice, and every lane adds them in the order of `collide::moments`,
+/// so a cell's values are those of [`cell_fields`] to the bit. Cell by cell, each cell's 19 loads
+/// lay a lattice plane apart, and forming the fields took 95 ns a cell on the 16 x 16 array.
+#[expect(
+    clippy::too_many_arguments,
+    reason = "the lattice, where the cells lie in it, and the two outputs"
+)]
+fn block_fields<T: Real>(
+    n: usize,
+    solid: &[bool],
+    g: &[T],
+    rho0: f64,
+    force: [f64; 3],
+    start: usize,
+    rho: &mut [f64],
+    u: &mut [[f64; 3]],
+) {
+    debug_assert_eq!(rho.len(), u.len());
+    for (k, (rho, u)) in rho.chunks_mut(LANES).zip(u.chunks_mut(LANES)).enumerate() {
+        let c0 = start + k * LANES;
+        let len = rho.len();
+        let mut drho = [T::zero(); LANES];
+        let mut j = [[T::zero(); LANES]; 3];
+        for (i, ci) in C.iter().enumerate() {
+            let run = &g[i * n + c0..i * n + c0 + len];
+            let mut v = [T::zero(); LANES];
+            v[..len].copy_from_slice(run);
+            for l in 0..LANES {
+                drho[l] = drho[l] + v[l];
+            }
+            for a in 0..3 {
+                if ci[a] != 0 {
+                    let c = T::of(ci[a] as f64);
+                    for l in 0..LANES {
+                        j[a][l] = j[a][l] + c * v[l];
+                    }
+                }
+            }
+        }
+        for l in 0..len {
+            if solid[c0 + l] {
+                rho[l] = rho0;
+                u[l] = [0.0; 3];
+            } else {
+                let r = rho0 + drho[l].as_f64();
+                rho[l] = r;
+                u[l] = [0, 1, 2].map(|a| (j[a][l].as_f64() - 0.5 * force[a]) / r);
+            }
+        }
+    }
+}
+
 /// Density and velocity of cell `c` of a lattice of `n` cells (rest density and no velocity in a
-/// solid cell).
-#[inline]
+/// solid cell): the definition [`block_fields`] is tested against.
+#[cfg(test)]
 fn cell_fields<T: Real>(
     n: usize,
     solid: &[bool],
@@ -115,5 +188,49 @@ mod tests {
             // The bad cell is a fluid cell (98,309 = 2 mod 11), and the first of the two.
             assert_eq!(whole.non_finite, bad);
         }
+    }
+
+    /// The fields formed 16 cells at a time are those of the cell-by-cell definition to the bit,
+    /// in both precisions, on a lattice whose cell count is not a multiple of the lanes or of a
+    /// task, with solid cells, a force, and a non-finite value.
+    #[test]
+    fn the_fields_by_lanes_are_those_of_each_cell() {
+        let grid = Grid::new(23, 19, 21);
+        let n = grid.cells();
+        assert!(!n.is_multiple_of(LANES) && n > 2 * TASK_CELLS);
+        let solid: Vec<bool> = (0..n).map(|c| c % 7 == 3).collect();
+        let mut state = 11_u64;
+        let mut next = || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((state >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 0.02
+        };
+        let mut g64: Vec<f64> = (0..Q * n).map(|_| next()).collect();
+        g64[5 * n + 4000] = f64::NAN;
+        let force = [2e-5, 1e-6, -3e-5];
+        let same = |a: f64, b: f64| a.to_bits() == b.to_bits();
+        let check = |fields: Fields, each: &dyn Fn(usize) -> (f64, [f64; 3]), name: &str| {
+            for c in 0..n {
+                let (r, u) = each(c);
+                assert!(
+                    same(fields.density[c], r) && (0..3).all(|a| same(fields.velocity[c][a], u[a])),
+                    "{name}: cell {c}"
+                );
+            }
+        };
+        let f64_fields = update_fields(&grid, &solid, &g64, 1.0, force);
+        check(
+            f64_fields,
+            &|c| cell_fields(n, &solid, &g64, 1.0, force, c),
+            "f64",
+        );
+        let g32: Vec<f32> = g64.iter().map(|&v| v as f32).collect();
+        let f32_fields = update_fields(&grid, &solid, &g32, 1.0, force);
+        check(
+            f32_fields,
+            &|c| cell_fields(n, &solid, &g32, 1.0, force, c),
+            "f32",
+        );
     }
 }
