@@ -114,10 +114,11 @@ pub struct StaticWalls {
 /// (fluid cell, direction) whose neighbour is solid, in cell order and direction order.
 ///
 /// Both passes go row by row (x lines) in parallel, and a cell's neighbours come from its
-/// coordinates, with the wrap of [`super::wrap`]: on the 16 x 16 array (23 million cells) the
-/// serial pass over the cells, with two integer divisions for each of 18 neighbours of every
-/// cell, took 8 of the 20 s of CPU time a one-step run took. The rows' links are joined in row
-/// order, so the list is the one the serial pass made.
+/// coordinates, with the wrap of [`super::wrap`]; a row with no solid cell in it or in the rows
+/// around it is skipped whole. On the 16 x 16 array (23 million cells) the serial pass over the
+/// cells, with two integer divisions for each of 18 neighbours of every cell, took 8 of the 20 s
+/// of CPU time a one-step run took. The rows' links are joined in row order, so the list is the
+/// one the serial pass made.
 pub fn build_static_walls(layout: &Layout, shapes: &[Shape]) -> StaticWalls {
     let grid = layout.grid;
     let (nx, ny) = (grid.nx, grid.ny);
@@ -141,10 +142,30 @@ pub fn build_static_walls(layout: &Layout, shapes: &[Shape]) -> StaticWalls {
             });
     }
     let solid = solid;
+    // A row gets links only if it or one of the eight rows around it holds a solid cell: in a
+    // box walled on one axis, all but the two rows next to each wall skip the test of every cell.
+    let row_solid: Vec<bool> = (0..rows)
+        .into_par_iter()
+        .map(|row| solid[row * nx..(row + 1) * nx].contains(&true))
+        .collect();
+    let near_solid = |y: usize, z: usize| {
+        (-1..=1).any(|dz: i64| {
+            (-1..=1).any(|dy: i64| {
+                let (y, z) = (
+                    super::wrap(y as i64 + dy, ny),
+                    super::wrap(z as i64 + dz, grid.nz),
+                );
+                row_solid[y + ny * z]
+            })
+        })
+    };
     let row_links = |row: usize| -> (Vec<Link>, Vec<Option<usize>>) {
         let (y, z) = (row % ny, row / ny);
         let mut links = Vec::new();
         let mut owner = Vec::new();
+        if !near_solid(y, z) {
+            return (links, owner);
+        }
         for x in 0..nx {
             let cell = grid.index(x, y, z);
             if solid[cell] {
