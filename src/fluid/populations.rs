@@ -166,7 +166,7 @@ impl Widen for f32 {
 /// The first of `values` (index and value, widened) that is not finite or has a magnitude above
 /// `bound`, with the same answer as a plain scan.
 ///
-/// The values are searched in blocks of [`SEARCH_BLOCK`], in parallel over the blocks from a
+/// The values are searched in blocks of 16,384 (`SEARCH_BLOCK`), in parallel over the blocks from a
 /// million values on: a block is tested whole by a loop without early exit, which vectorises, and
 /// only the first block that holds an offending value is searched value by value. A parallel
 /// search value by value (rayon's `position_first` over the values) tested the shared best match

@@ -76,8 +76,9 @@ const LANES: usize = 16;
 ///
 /// The cells go `LANES` at a time: each direction's values of those cells are one run of the
 /// structure-of-arrays lattice, and every lane adds them in the order of `collide::moments`,
-/// so a cell's values are those of [`cell_fields`] to the bit. Cell by cell, each cell's 19 loads
-/// lay a lattice plane apart, and forming the fields took 95 ns a cell on the 16 x 16 array.
+/// so a cell's values are those of `cell_fields` (the tests' definition) to the bit. Cell by
+/// cell, each cell's 19 loads lay a lattice plane apart, and forming the fields took 95 ns a cell
+/// on the 16 x 16 array.
 #[expect(
     clippy::too_many_arguments,
     reason = "the lattice, where the cells lie in it, and the two outputs"
@@ -155,6 +156,19 @@ fn cell_fields<T: Real>(
 mod tests {
     use super::*;
 
+    /// `len` population deviations in [-0.01, 0.01) from a linear congruential generator.
+    fn deviations(len: usize, seed: u64) -> Vec<f64> {
+        let mut state = seed;
+        (0..len)
+            .map(|_| {
+                state = state
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                ((state >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 0.02
+            })
+            .collect()
+    }
+
     /// The blocked reduction equals the reduction of the whole fields to the bit, on a lattice
     /// of several blocks and a part block, with solid cells, in both precisions; and it finds the
     /// first non-finite cell where that one does.
@@ -164,14 +178,7 @@ mod tests {
         let n = grid.cells();
         assert!(n > 2 * GUARD_BLOCK && !n.is_multiple_of(GUARD_BLOCK));
         let solid: Vec<bool> = (0..n).map(|c| c % 11 == 4).collect();
-        let mut state = 7_u64;
-        let mut next = || {
-            state = state
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            ((state >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 0.02
-        };
-        let mut g64: Vec<f64> = (0..Q * n).map(|_| next()).collect();
+        let mut g64 = deviations(Q * n, 7);
         let force = [1e-5, -2e-5, 3e-6];
         for bad in [None, Some(3 * GUARD_BLOCK / 2 + 5)] {
             if let Some(c) = bad {
@@ -199,14 +206,7 @@ mod tests {
         let n = grid.cells();
         assert!(!n.is_multiple_of(LANES) && n > 2 * TASK_CELLS);
         let solid: Vec<bool> = (0..n).map(|c| c % 7 == 3).collect();
-        let mut state = 11_u64;
-        let mut next = || {
-            state = state
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            ((state >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 0.02
-        };
-        let mut g64: Vec<f64> = (0..Q * n).map(|_| next()).collect();
+        let mut g64 = deviations(Q * n, 11);
         g64[5 * n + 4000] = f64::NAN;
         let force = [2e-5, 1e-6, -3e-5];
         let same = |a: f64, b: f64| a.to_bits() == b.to_bits();
