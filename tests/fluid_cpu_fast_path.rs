@@ -201,6 +201,9 @@ fn check_all<T: Real>() {
         [32, 3, 2],
         [37, 2, 3],
         [2, 1, 5],
+        // Rows of four whole chunks and part of a fifth in f32: with the solid run at 16..32,
+        // the fluid chunk at 32..48 of the same row takes the interior path (as 8..16 in f64).
+        [70, 3, 2],
     ];
     for (k, size) in sizes.into_iter().enumerate() {
         check::<T>(size, 0.0, FORCE, 100 + k as u64);

@@ -8,8 +8,8 @@
 //! for consecutive cells are consecutive in the structure-of-arrays lattice, so each chunk is
 //! gathered with 19 contiguous copies (only the two cells at the row ends need the periodic wrap),
 //! collided by `collide_lanes.rs` in loops over lanes that the compiler vectorises, and stored
-//! with the solid mask (solid cells are computed with their chunk and not stored); a chunk away
-//! from both row ends in a row without solid cells skips the wrap and mask tests. The next
+//! with the solid mask (solid cells are computed with their chunk and not stored); a chunk of
+//! fluid cells away from both row ends skips the wrap and mask tests. The next
 //! chunks' lines are prefetched, and in release builds the row loop is compiled for AVX2 and
 //! AVX-512 besides the build's baseline and picked at run time (dev and test builds: see `Isa`).
 //! Each lane performs exactly the scalar operations of `collide::collide`, so the result is bit
@@ -432,7 +432,10 @@ fn stream_collide_row<T: Real, K: ChunkCollision<T>, const L: usize>(
     let base = nx * row;
     let dst_ptr = out.get() as *const T;
     let mut g: Chunk<T, L> = [[T::zero(); L]; Q];
-    // A row without solid cells, as most are, takes the interior chunks' path below.
+    // A chunk of fluid cells away from both row ends takes the interior chunks' path below; a row
+    // without solid cells, as most are, is tested once. In a row that crosses a body only the
+    // chunks that hold solid cells take the general path (all of that row's chunks did, a
+    // quarter of the deposition cell's rows).
     let fluid_row = !any_set(&solid[base..base + nx]);
     let mut x0 = 0;
     while x0 < nx {
@@ -448,9 +451,9 @@ fn stream_collide_row<T: Real, K: ChunkCollision<T>, const L: usize>(
         }
         let len = L.min(nx - x0);
         let cell0 = base + x0;
-        if fluid_row && x0 > 0 && x0 + L < nx {
-            // SAFETY: the chunk lies inside its row, whose cells are all fluid and which only this
-            // task writes; the other conditions are those of `stream_collide_row` itself.
+        if x0 > 0 && x0 + L < nx && (fluid_row || !any_set(&solid[cell0..cell0 + L])) {
+            // SAFETY: the chunk lies inside its row, which only this task writes, and its cells
+            // are all fluid; the other conditions are those of `stream_collide_row` itself.
             unsafe { interior_chunk(&mut g, src, &src_row, out, op, n, x0, cell0, streaming) };
             x0 += L;
             continue;
