@@ -3,9 +3,11 @@
 //! `collide::collide` (the twin of the WGSL shader), store; solid cells untouched.
 //!
 //! Grids are chosen for the chunk boundaries (16 cells along x in f32, 8 in f64): rows shorter
-//! than a chunk (1, 2, and 13 in f32), rows with a partial tail (13 in f64, 17, 37), whole chunks
-//! only (32), chunks away from both row ends in rows without solid cells (37 in f32; 17, 32 and 37
-//! in f64: the interior path, which no direction wraps), and chunks that are entirely solid; every
+//! than a chunk (1, 2, and 13 in f32), rows with a partial tail (13 in f64, 17, 37, 70; their last
+//! chunk overlaps the one before), whole chunks only (16, 32), a row of one chunk that is both
+//! its first and its last (16 in f32), whole chunks of fluid cells (the fluid-chunk path, which
+//! sets the lanes that wrap at the row's ends alone) at the row's ends, away from them, and beside
+//! solid cells of the same row (70), and chunks that are entirely solid; every
 //! operator, with a body force and without one (the two-rate operators' branch without source
 //! terms), f64 and f32; and the thermal variant (every operator but MRT), whose lane-wise noise must equal the
 //! per-cell `fluctuations::add_noise` after the scalar collision.
@@ -202,8 +204,9 @@ fn check_all<T: Real>() {
         [37, 2, 3],
         [2, 1, 5],
         // Rows of four whole chunks and part of a fifth in f32: with the solid run at 16..32,
-        // the fluid chunk at 32..48 of the same row takes the interior path (as 8..16 in f64).
+        // the fluid chunk at 32..48 of the same row takes the fluid-chunk path (as 8..16 in f64).
         [70, 3, 2],
+        [16, 3, 2],
     ];
     for (k, size) in sizes.into_iter().enumerate() {
         check::<T>(size, 0.0, FORCE, 100 + k as u64);
@@ -241,8 +244,8 @@ fn streaming_stores_match_cached_stores<T: Real>() {
         let mut rng = Rng(7 + size[0] as u64);
         let mut solid: Vec<bool> = (0..n).map(|_| rng.uniform() < 0.05).collect();
         solid[lanes..2 * lanes].fill(true);
-        // Rows 1 and 2 without solid cells: with four chunks a row, their middle two take the
-        // interior path, with its own stores.
+        // Rows 1 and 2 without solid cells: with four chunks a row, all four take the fluid-chunk
+        // path, with its own stores.
         solid[size[0]..3 * size[0]].fill(false);
         let src = random_lattice::<T>(n, &mut rng);
         let before = random_lattice::<T>(n, &mut rng);

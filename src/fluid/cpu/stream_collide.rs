@@ -8,8 +8,8 @@
 //! for consecutive cells are consecutive in the structure-of-arrays lattice, so each chunk is
 //! gathered with 19 contiguous copies (only the two cells at the row ends need the periodic wrap),
 //! collided by `collide_lanes.rs` in loops over lanes that the compiler vectorises, and stored
-//! with the solid mask (solid cells are computed with their chunk and not stored); a chunk of
-//! fluid cells away from both row ends skips the wrap and mask tests. The next
+//! with the solid mask (solid cells are computed with their chunk and not stored); a whole chunk
+//! of fluid cells skips the wrap and mask tests, and at a row's ends sets its wrapped lanes alone. The next
 //! chunks' lines are prefetched, and in release builds the row loop is compiled for AVX2 and
 //! AVX-512 besides the build's baseline and picked at run time (dev and test builds: see `Isa`).
 //! Each lane performs exactly the scalar operations of `collide::collide`, so the result is bit
@@ -432,8 +432,8 @@ fn stream_collide_row<T: Real, K: ChunkCollision<T>, const L: usize>(
     let base = nx * row;
     let dst_ptr = out.get() as *const T;
     let mut g: Chunk<T, L> = [[T::zero(); L]; Q];
-    // A chunk of fluid cells away from both row ends takes the interior chunks' path below; a row
-    // without solid cells, as most are, is tested once. In a row that crosses a body only the
+    // A whole chunk of fluid cells takes the fluid chunks' path below, at the row's ends too; a
+    // row without solid cells, as most are, is tested once. In a row that crosses a body only the
     // chunks that hold solid cells take the general path (all of that row's chunks did, a
     // quarter of the deposition cell's rows).
     let fluid_row = !any_set(&solid[base..base + nx]);
@@ -451,10 +451,15 @@ fn stream_collide_row<T: Real, K: ChunkCollision<T>, const L: usize>(
         }
         let len = L.min(nx - x0);
         let cell0 = base + x0;
-        if x0 > 0 && x0 + L < nx && (fluid_row || !any_set(&solid[cell0..cell0 + L])) {
+        if len == L && (fluid_row || !any_set(&solid[cell0..cell0 + L])) {
+            let ends = (x0 == 0, x0 + L == nx);
             // SAFETY: the chunk lies inside its row, which only this task writes, and its cells
             // are all fluid; the other conditions are those of `stream_collide_row` itself.
-            unsafe { interior_chunk(&mut g, src, &src_row, out, op, n, x0, cell0, streaming) };
+            unsafe {
+                fluid_chunk(
+                    &mut g, src, &src_row, out, op, n, nx, x0, cell0, ends, streaming,
+                )
+            };
             x0 += L;
             continue;
         }
@@ -479,39 +484,54 @@ fn stream_collide_row<T: Real, K: ChunkCollision<T>, const L: usize>(
     }
 }
 
-/// Streams and collides one chunk of `L` fluid cells away from both ends of its row (x0 > 0 and
-/// x0 + L < nx): no direction wraps, so each is one copy, and every cell is stored. The steps are
-/// those of the general path in `stream_collide_row` (prefetch, gather, collide, store), written
-/// out per direction with its c_x a constant and without bounds checks, which took more than a
-/// third of the instructions of a step (callgrind, 96^3 f32 BGK on AVX2: 50 of 125 a cell update
-/// were scalar index, test and branch instructions).
+/// Streams and collides one whole chunk of `L` fluid cells: each direction is one copy, and every
+/// cell is stored. The steps are those of the general path in `stream_collide_row` (prefetch,
+/// gather, collide, store), written out per direction with its c_x a constant and without bounds
+/// checks, which took more than a third of the instructions of a step (callgrind, 96^3 f32 BGK on
+/// AVX2: 50 of 125 a cell update were scalar index, test and branch instructions).
+///
+/// At a row's ends (`ends`: the chunk starts the row, ends it, or both) the copy of a direction
+/// that wraps there reads one value just before or just after the row, which is not the cell's
+/// source, and that lane is then given its wrapped source, as `gather` does: the first cell's source for
+/// c_x = 1 is the row's last value, the last cell's for c_x = -1 its first. The first and last
+/// chunks of a row took the general path before, half the chunks of a 60-cell row.
 ///
 /// # Safety
 /// `src` holds `Q * n` values and `src_row` the starts of the chunk's source rows as
-/// `stream_collide_row` computes them; `out` points to a lattice of `Q * n` values whose cells
-/// `cell0 .. cell0 + L` no other thread touches meanwhile; `0 < x0` and `x0 + L < nx`; with
-/// `streaming`, the lattice meets the alignment that `streaming_stores` checked.
+/// `stream_collide_row` computes them (rows of `nx` values); `out` points to a lattice of `Q * n`
+/// values whose cells `cell0 .. cell0 + L` no other thread touches meanwhile; `x0 + L <= nx`, and
+/// `ends` is `(x0 == 0, x0 + L == nx)`; with `streaming`, the lattice meets the alignment that
+/// `streaming_stores` checked.
 #[expect(
     clippy::too_many_arguments,
     reason = "the chunk, its lattices and where it lies; one call site, inlined"
 )]
 #[inline(always)]
-unsafe fn interior_chunk<T: Real, K: ChunkCollision<T>, const L: usize>(
+unsafe fn fluid_chunk<T: Real, K: ChunkCollision<T>, const L: usize>(
     g: &mut Chunk<T, L>,
     src: &[T],
     src_row: &[usize; Q],
     out: SharedMut<T>,
     op: &K,
     n: usize,
+    nx: usize,
     x0: usize,
     cell0: usize,
+    (first, last): (bool, bool),
     streaming: bool,
 ) {
+    // The copies that run one value past a row read inside `src`: before the row only with
+    // c_x = 1, never in direction 0, so not before `src`; after it only with c_x = -1, never in
+    // direction Q - 1, so not past `src` (see the safety comment of the copy).
+    const { assert!(C[0][0] != 1 && C[Q - 1][0] != -1) };
     let s = src.as_ptr();
     let d = out.get();
     each!(i {
-        // The source of cell x0 in direction i is x0 - c_x of its source row; with 0 < x0 and
-        // x0 + L < nx the chunk's L sources lie inside that row, so inside `src`.
+        // The source of cell x0 in direction i is x0 - c_x of its source row, which starts at
+        // src_row[i] = i n + (start of a row within the direction). Away from the row's ends the
+        // chunk's L sources lie inside that row; a first chunk with c_x = 1 starts one value
+        // before it, at src_row[i] - 1 >= i n - 1 >= 0 (i >= 1 here); a last chunk with c_x = -1
+        // ends one value after it, at src_row[i] + nx <= (i + 1) n <= Q n - 1 (i <= Q - 2 here).
         let from = (src_row[i] + x0).wrapping_add_signed(-(C[i][0] as isize));
         // As `prefetch` asks: the lines of the chunk `PREFETCH_AHEAD` cells on.
         prefetch_lines::<T, L>(
@@ -520,6 +540,17 @@ unsafe fn interior_chunk<T: Real, K: ChunkCollision<T>, const L: usize>(
         );
         // SAFETY: `from .. from + L` lies in `src`, as said above.
         unsafe { std::ptr::copy_nonoverlapping(s.add(from), g[i].as_mut_ptr(), L) };
+        if C[i][0] == 1 && first {
+            // SAFETY: the last value of the source row, inside `src`.
+            g[i][0] = unsafe { *s.add(src_row[i] + nx - 1) };
+            // As `prefetch` asks at a row's start: the wrapped source of the next row's first
+            // cell.
+            prefetch_wrapped(s.wrapping_add(src_row[i] + 2 * nx - 1));
+        }
+        if C[i][0] == -1 && last {
+            // SAFETY: the first value of the source row, inside `src`.
+            g[i][L - 1] = unsafe { *s.add(src_row[i]) };
+        }
     });
     op.apply(g, cell0);
     each!(i {
@@ -634,22 +665,25 @@ fn prefetch<T, const L: usize>(
         let s = src.as_ptr().wrapping_add(src_row[i] + x0 + PREFETCH_AHEAD);
         let d = dst.map(|d| d.wrapping_add(i * n + cell0 + PREFETCH_AHEAD));
         prefetch_lines::<T, L>(s, d);
-        #[cfg(target_arch = "x86_64")]
         if x0 == 0 && C[i][0] == 1 {
             // The wrapped source of the next row's first cell, x = nx - 1 of its source row:
             // the prefetches running along the rows reach it only after it is read (it was the
             // hottest load left, 7% of the time, and is gone with this).
-            let w = src.as_ptr().wrapping_add(src_row[i] + 2 * nx - 1);
-            // SAFETY: prefetch never faults and reads nothing into the program.
-            unsafe {
-                std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T1 }>(
-                    w as *const i8,
-                )
-            };
+            prefetch_wrapped(src.as_ptr().wrapping_add(src_row[i] + 2 * nx - 1));
         }
     }
+}
+
+/// Asks for the line of `w` in L2: the wrapped source a row's first cell reads.
+#[inline(always)]
+fn prefetch_wrapped<T>(w: *const T) {
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: prefetch never faults and reads nothing into the program.
+    unsafe {
+        std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T1 }>(w as *const i8)
+    };
     #[cfg(not(target_arch = "x86_64"))]
-    let _ = nx;
+    let _ = w;
 }
 
 /// Asks for every 64-byte line of one direction's run of `L` values: the sources at `s` into L2,
