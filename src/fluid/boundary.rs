@@ -127,13 +127,21 @@ impl MovingLinkChecker {
         links: &[Link],
         out: &mut CheckedLinks,
     ) -> Result<(), FluidError> {
-        // The checks of each link alone run in parallel (from 4096 links on; fewer are not worth
-        // handing out); the first link that fails is the one reported, as a single pass would.
+        // The checks of each link alone run in parallel, over blocks of links (from 4 blocks on;
+        // fewer are not worth handing out); the first link that fails is the one reported, as a
+        // single pass would. Blocks, because a parallel search item by item tests the shared
+        // best match before every item (see `populations::first_outside`).
+        const BLOCK: usize = 1024;
         if let Some(e) = links
-            .par_iter()
+            .par_chunks(BLOCK)
             .enumerate()
-            .with_min_len(4096)
-            .find_map_first(|(index, l)| check_link(grid, solid, index, l).err())
+            .with_min_len(4)
+            .find_map_first(|(k, block)| {
+                block
+                    .iter()
+                    .enumerate()
+                    .find_map(|(j, l)| check_link(grid, solid, k * BLOCK + j, l).err())
+            })
         {
             return Err(e);
         }
@@ -240,5 +248,106 @@ pub fn validate_node_changes(
 pub fn apply_node_changes(solid: &mut [bool], changes: &[NodeChange]) {
     for ch in changes {
         solid[ch.cell as usize] = ch.kind == COVERED;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Valid moving links from every fluid cell of a 20^3 box with a solid block, in each of a
+    /// few directions: more than four blocks of the parallel check.
+    fn setup() -> (Grid, Vec<bool>, Vec<Link>) {
+        let grid = Grid::new(20, 20, 20);
+        let solid: Vec<bool> = (0..grid.cells())
+            .map(|c| {
+                let [x, y, z] = grid.coords(c);
+                (5..9).contains(&x) && (5..9).contains(&y) && (5..9).contains(&z)
+            })
+            .collect();
+        let mut links = Vec::new();
+        for cell in (0..grid.cells()).filter(|&c| !solid[c]) {
+            for dir in [1, 8, 13] {
+                let c = C[dir];
+                let up = grid.offset(cell, [-c[0], -c[1], -c[2]]);
+                links.push(Link {
+                    cell: cell as u32,
+                    dir: dir as u32,
+                    upstream: if solid[up] { NO_UPSTREAM } else { up as u32 },
+                    target: grid.offset(cell, c) as u32,
+                    wall_velocity: [0.01, 0.0, -0.02],
+                    q: 0.25,
+                });
+            }
+        }
+        (grid, solid, links)
+    }
+
+    /// The first bad link is the one reported, with its reason, wherever it lies among the blocks
+    /// of the parallel check and whatever bad links follow it; valid links pass and are stored.
+    #[test]
+    fn the_moving_link_check_reports_the_first_bad_link() {
+        let (grid, solid, links) = setup();
+        assert!(links.len() > 4 * 1024);
+        let mut checker = MovingLinkChecker::default();
+        let mut out = CheckedLinks::default();
+        checker.check(&grid, &solid, &links, &mut out).unwrap();
+        assert_eq!(out.as_slice(), &links[..]);
+        type Corrupt = fn(&mut Link);
+        let corruptions: [(&str, Corrupt); 6] = [
+            ("should be the neighbour", |l| l.target += 1),
+            ("should be the fluid cell", |l| {
+                l.upstream = (l.upstream + 1) % 8000
+            }),
+            ("must lie in (0, 1]", |l| l.q = 0.0),
+            ("must lie in (0, 1]", |l| l.q = f32::NAN),
+            ("not finite", |l| l.wall_velocity[1] = f32::INFINITY),
+            ("out of range", |l| l.dir = 19),
+        ];
+        for (first, later) in [
+            (0, 1),
+            (1023, 1024),
+            (1024, 5000),
+            (3000, 3001),
+            (6000, 6001),
+        ] {
+            for (reason, corrupt) in corruptions {
+                let mut bad = links.clone();
+                if bad[first].upstream == NO_UPSTREAM && reason.contains("fluid cell") {
+                    continue;
+                }
+                corrupt(&mut bad[first]);
+                bad[later].q = 2.0;
+                let err = checker.check(&grid, &solid, &bad, &mut out).unwrap_err();
+                match err {
+                    FluidError::BadLink { index, reason: r } => {
+                        assert_eq!(index, first, "{reason}: {r}");
+                        assert!(r.contains(reason), "link {first}: {r}");
+                    }
+                    other => panic!("link {first}: {other}"),
+                }
+            }
+        }
+        // A duplicate (cell, direction) is found by the serial pass that follows, and the checker
+        // holds no marks afterwards: the valid list passes again.
+        let mut twice = links.clone();
+        twice[4100] = twice[17];
+        let err = checker.check(&grid, &solid, &twice, &mut out).unwrap_err();
+        assert!(
+            matches!(&err, FluidError::BadLink { index: 4100, reason } if reason.contains("second")),
+            "{err}"
+        );
+        checker.check(&grid, &solid, &links, &mut out).unwrap();
+        // A link from a solid cell.
+        let inside = grid.index(6, 6, 6);
+        let mut from_solid = links.clone();
+        from_solid[2000].cell = inside as u32;
+        let err = checker
+            .check(&grid, &solid, &from_solid, &mut out)
+            .unwrap_err();
+        assert!(
+            matches!(&err, FluidError::BadLink { index: 2000, reason } if reason.contains("solid")),
+            "{err}"
+        );
     }
 }
