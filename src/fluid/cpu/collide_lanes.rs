@@ -32,7 +32,7 @@ fn lanes<T: Real, const L: usize>(f: impl Fn(usize) -> T) -> Lanes<T, L> {
 
 /// Twin of `collide::moments`.
 #[inline(always)]
-fn moments<T: Real, const L: usize>(g: &Chunk<T, L>) -> (Lanes<T, L>, [Lanes<T, L>; 3]) {
+pub(crate) fn moments<T: Real, const L: usize>(g: &Chunk<T, L>) -> (Lanes<T, L>, [Lanes<T, L>; 3]) {
     let mut drho = [T::zero(); L];
     let mut j = [[T::zero(); L]; 3];
     each!(i {

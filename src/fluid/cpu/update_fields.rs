@@ -6,9 +6,8 @@
 use super::Real;
 #[cfg(test)]
 use super::collide::moments;
+use super::collide_lanes::{Chunk, moments as lane_moments};
 use crate::fluid::{Fields, Grid, GuardStats};
-use crate::lattice::C;
-#[cfg(test)]
 use crate::lattice::Q;
 use rayon::prelude::*;
 
@@ -75,8 +74,9 @@ const LANES: usize = 16;
 /// `rho` and `u` (rest density and no velocity in a solid cell).
 ///
 /// The cells go `LANES` at a time: each direction's values of those cells are one run of the
-/// structure-of-arrays lattice, and every lane adds them in the order of `collide::moments`,
-/// so a cell's values are those of `cell_fields` (the tests' definition) to the bit. Cell by
+/// structure-of-arrays lattice, and the moments are the chunked kernel's own
+/// (`collide_lanes::moments`, whose every lane adds in the order of `collide::moments`), so a
+/// cell's values are those of `cell_fields` (the tests' definition) to the bit. Cell by
 /// cell, each cell's 19 loads lay a lattice plane apart, and forming the fields took 95 ns a cell
 /// on the 16 x 16 array.
 #[expect(
@@ -97,24 +97,11 @@ fn block_fields<T: Real>(
     for (k, (rho, u)) in rho.chunks_mut(LANES).zip(u.chunks_mut(LANES)).enumerate() {
         let c0 = start + k * LANES;
         let len = rho.len();
-        let mut drho = [T::zero(); LANES];
-        let mut j = [[T::zero(); LANES]; 3];
-        for (i, ci) in C.iter().enumerate() {
-            let run = &g[i * n + c0..i * n + c0 + len];
-            let mut v = [T::zero(); LANES];
-            v[..len].copy_from_slice(run);
-            for l in 0..LANES {
-                drho[l] = drho[l] + v[l];
-            }
-            for a in 0..3 {
-                if ci[a] != 0 {
-                    let c = T::of(ci[a] as f64);
-                    for l in 0..LANES {
-                        j[a][l] = j[a][l] + c * v[l];
-                    }
-                }
-            }
+        let mut chunk: Chunk<T, LANES> = [[T::zero(); LANES]; Q];
+        for (i, lanes) in chunk.iter_mut().enumerate() {
+            lanes[..len].copy_from_slice(&g[i * n + c0..i * n + c0 + len]);
         }
+        let (drho, j) = lane_moments(&chunk);
         for l in 0..len {
             if solid[c0 + l] {
                 rho[l] = rho0;
