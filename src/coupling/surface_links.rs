@@ -8,11 +8,11 @@
 //! `line_scan.rs`, which tests only the segments near each triangle with the same predicates
 //! (`segment_crossings`) and gives the same crossings in the same order, and falls back to the
 //! full scan for thin triangles. Every crossing, entering the body or leaving it, is kept per
-//! (start cell, direction) with the smallest q: where triangles share an edge, or a cilium's foot meets the wall, the nearest
-//! crossing is the link's. The crossings are merged in triangle order, so the link list is the
-//! same on every run of the same geometry. A crossing that enters a body from a fluid cell becomes
-//! a link; one that leaves a body only marks its segment as cut, so that no link interpolates
-//! across a surface (its upstream cell is then dropped).
+//! (start cell, direction) with the smallest q: where triangles share an edge, or a cilium's foot
+//! meets the wall, the nearest crossing is the link's. The crossings are merged in triangle order,
+//! so the link list is the same on every run of the same geometry. A crossing that enters a body
+//! from a fluid cell becomes a link; one that leaves a body only marks its segment as cut, so that
+//! no link interpolates across a surface (its upstream cell is then dropped).
 
 use super::Owner;
 use super::geometry::Triangle;

@@ -166,12 +166,12 @@ impl Widen for f32 {
 /// The first of `values` (index and value, widened) that is not finite or has a magnitude above
 /// `bound`, with the same answer as a plain scan.
 ///
-/// The values are searched in blocks of 16,384 (`SEARCH_BLOCK`), in parallel over the blocks from a
-/// million values on: a block is tested whole by a loop without early exit, which vectorises, and
-/// only the first block that holds an offending value is searched value by value. A parallel
-/// search value by value (rayon's `position_first` over the values) tested the shared best match
-/// before every value: 5.7 s of CPU time for the 16 x 16 array's 437 million populations, where
-/// reading them takes a tenth of a second.
+/// The values are searched in blocks of 16,384 (`SEARCH_BLOCK`), in parallel over the blocks
+/// from a million values on: a block is tested whole by a loop without early exit, which
+/// vectorises, and only the first block that holds an offending value is searched value by value.
+/// A parallel search value by value (rayon's `position_first` over the values) tested the shared
+/// best match before every value: 5.7 s of CPU time for the 16 x 16 array's 437 million
+/// populations, where reading them takes a tenth of a second.
 pub fn first_outside<T: Widen>(values: &[T], bound: f64) -> Option<(usize, f64)> {
     use rayon::prelude::*;
     let bad = |g: f64| !(g.is_finite() && g.abs() <= bound);
@@ -181,8 +181,9 @@ pub fn first_outside<T: Widen>(values: &[T], bound: f64) -> Option<(usize, f64)>
         .with_min_len((1 << 20) / SEARCH_BLOCK)
         .position_first(any_bad)?;
     let start = block * SEARCH_BLOCK;
+    let end = values.len().min(start + SEARCH_BLOCK);
     let i = start
-        + values[start..]
+        + values[start..end]
             .iter()
             .position(|g| bad(g.widen()))
             .expect("the block holds an offending value");

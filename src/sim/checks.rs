@@ -74,8 +74,9 @@ impl Simulation {
 impl Simulation {
     /// The diagnostics of the current step and the stability guard, from the backend's own
     /// reduction ([`crate::fluid::FluidSolver::guard_stats`]): on the GPU a few numbers per 256
-    /// cells are read back instead of the fields, and the CPU reduces them without holding them. The same checks as [`Simulation::diagnostics`], with the same
-    /// messages; use that one when the fields are needed anyway (a snapshot).
+    /// cells are read back instead of the fields, and the CPU reduces them without holding them.
+    /// The same checks as [`Simulation::diagnostics`], with the same messages; use that one when
+    /// the fields are needed anyway (a snapshot).
     pub fn guard(&mut self) -> Result<Diagnostics, SimError> {
         let g = self.fluid.guard_stats()?;
         let place = |c: usize| {

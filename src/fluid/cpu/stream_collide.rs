@@ -9,9 +9,10 @@
 //! gathered with 19 contiguous copies (only the two cells at the row ends need the periodic wrap),
 //! collided by `collide_lanes.rs` in loops over lanes that the compiler vectorises, and stored
 //! with the solid mask (solid cells are computed with their chunk and not stored); a whole chunk
-//! of fluid cells skips the wrap and mask tests, and at a row's ends sets its wrapped lanes alone. The next
-//! chunks' lines are prefetched, and in release builds the row loop is compiled for AVX2 and
-//! AVX-512 besides the build's baseline and picked at run time (dev and test builds: see `Isa`).
+//! of fluid cells skips the wrap and mask tests, and at a row's ends sets its wrapped lanes
+//! alone. The next chunks' lines are prefetched, and in release builds the row loop is compiled
+//! for AVX2 and AVX-512 besides the build's baseline and picked at run time (dev and test builds:
+//! see `Isa`).
 //! Each lane performs exactly the scalar operations of `collide::collide`, so the result is bit
 //! for bit that of the per-cell formulation, which tests/fluid_cpu_fast_path.rs checks. This file
 //! must not touch the arithmetic of the operator: `collide.rs` stays its one definition.
@@ -492,9 +493,9 @@ fn stream_collide_row<T: Real, K: ChunkCollision<T>, const L: usize>(
 ///
 /// At a row's ends (`ends`: the chunk starts the row, ends it, or both) the copy of a direction
 /// that wraps there reads one value just before or just after the row, which is not the cell's
-/// source, and that lane is then given its wrapped source, as `gather` does: the first cell's source for
-/// c_x = 1 is the row's last value, the last cell's for c_x = -1 its first. The first and last
-/// chunks of a row took the general path before, half the chunks of a 60-cell row.
+/// source, and that lane is then given its wrapped source, as `gather` does: the first cell's
+/// source for c_x = 1 is the row's last value, the last cell's for c_x = -1 its first. The first
+/// and last chunks of a row took the general path before, half the chunks of a 60-cell row.
 ///
 /// # Safety
 /// `src` holds `Q * n` values and `src_row` the starts of the chunk's source rows as

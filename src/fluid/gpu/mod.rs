@@ -1084,8 +1084,9 @@ impl GpuFluid {
 
     /// Writes every direction of the current lattice from `put(i, bytes)`, which appends
     /// direction i's values to `bytes` as the lattice stores them, for i = 0, 1, ..., 18 until
-    /// it breaks. Each write waits: the host holds one direction's bytes at a time (two for 16-bit storage
-    /// of an odd cell count, whose odd directions start mid-word), not a whole device buffer.
+    /// it breaks. Each write waits: the host holds one direction's bytes at a time (two for
+    /// 16-bit storage of an odd cell count, whose odd directions start mid-word), not a whole
+    /// device buffer.
     fn store_directions(
         &mut self,
         put: &mut dyn FnMut(usize, &mut Vec<u8>) -> ControlFlow<()>,
