@@ -7,8 +7,10 @@
 //! each line only the segments that come near the triangle's plane. Those segments are a superset,
 //! by a margin far above rounding, of every segment the full scan finds crossing the triangle;
 //! each is then tested with the full scan's own predicates in the same arithmetic
-//! (`segment_crossings`), and the crossings are put in the full scan's order, so the two give the
-//! same list bit for bit (tested below on random triangles). A triangle too thin for that margin
+//! (`segment_crossings`), in the full scan's order, so the two give the same list bit for bit
+//! (tested below on random triangles). The segments are kept with the triangle and only tested
+//! again while its corners stay within a slack of where they were found, which bodies that move
+//! a few thousandths of a cell a step do for tens of steps. A triangle too thin for the margin
 //! argument is handed to the full scan. This file decides which segments to test, nothing else.
 
 use super::geometry::Triangle;
@@ -17,13 +19,10 @@ use crate::fluid::links::Layout;
 use crate::lattice::{C, Q};
 use glam::DVec3;
 
-/// Scratch of [`triangle_crossings_by_lines`], kept between calls so that a step allocates
-/// nothing once warm.
+/// Scratch of [`triangle_crossings_by_lines`] for the full scan it hands thin triangles to,
+/// kept between calls so that a step allocates nothing once warm.
 #[derive(Debug, Default)]
 pub struct LineScratch {
-    found: Vec<Crossing>,
-    /// Per crossing found: its position in the full scan's order, and its index in `found`.
-    order: Vec<(u64, u32)>,
     sides: Vec<(bool, f64)>,
 }
 
@@ -154,22 +153,69 @@ fn ceil_int(x: f64) -> i64 {
     }
 }
 
+/// A lattice segment the line scan keeps for testing: from the node of corner `corner` along
+/// the odd direction `2 half + 1`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct Segment {
+    corner: [i64; 3],
+    half: u32,
+}
+
+impl Segment {
+    /// The full scan's order: nodes x fastest, then the directions.
+    fn order(&self) -> (i64, i64, i64, u32) {
+        (self.corner[2], self.corner[1], self.corner[0], self.half)
+    }
+}
+
+/// The segments that can cross one triangle while it stays near where it was when they were
+/// found, kept between steps (see [`triangle_crossings_by_lines`]).
+#[derive(Clone, Debug, Default)]
+pub struct SegmentCache {
+    /// The triangle's corners when the segments were found.
+    at: [DVec3; 3],
+    /// The margin they were found with; 0 for none found yet.
+    margin: f64,
+    /// Steps served since then.
+    served: u32,
+    segments: Vec<Segment>,
+}
+
+/// Bounds of the slack a candidate list is found with, in cells beyond the rounding margin:
+/// a list serves while no corner of its triangle has moved farther. A wider one serves longer
+/// but has more segments to test every step (the line scan's own, about 5 a triangle of the
+/// deposition cell, grow by roughly the shadows' perimeter times twice the slack).
+const SLACK_MIN: f64 = 1.0 / 64.0;
+const SLACK_MAX: f64 = 0.25;
+/// A new list's slack is this many steps of its triangle's motion while the last one served.
+const SLACK_STEPS: f64 = 16.0;
+
 /// Appends the crossings of every link near triangle `t` of body `body`: exactly those of
 /// [`triangle_crossings`], in the same order.
 ///
-/// Why the visited segments include every crossing one: a segment the full scan keeps has a plane
+/// The segments tested are found by lines (see below) with a margin of the rounding margin
+/// `eps` plus a slack, and kept in `cache` with the triangle's corners. A triangle whose
+/// corners have moved by at most d since then lies within d of the one they were found for (a
+/// point of it is the same weighted mean of its corners), so while `eps` + d stays within the
+/// margin every segment that can cross it is in the list, which is only tested again; beyond
+/// that the list is found anew. What comes out never depends on when that happened: each kept
+/// segment is tested with the full scan's own predicates in the same arithmetic, and only
+/// those starting in the full scan's box are, in its order (the list is kept sorted).
+///
+/// Why the segments found include every crossing one: a segment the full scan keeps has a plane
 /// side change and a crossing point x whose barycentric weights are at least -1e-9, so x lies
 /// within 3e-9 times the longest edge of the triangle (plus rounding, for a triangle above
-/// `MIN_ALTITUDE`). With the margin `eps` = 1e-6 (1 + longest edge) the segment therefore
-/// passes within `eps` of the triangle: its line's shadow lies within sqrt(2) `eps` of the
-/// triangle's shadow (the map to (u, v) stretches by sqrt(2) at most), which the edge test below
-/// allows for with 2 `eps`, and the segment comes within `eps` of the plane, which bounds t. The
-/// tests here are computed differently from the full scan's (incrementally), which only moves
-/// them by rounding, some 1e-13 against a margin of 1e-6.
+/// `MIN_ALTITUDE`). With `eps` = 1e-6 (1 + longest edge) the segment therefore passes within
+/// `eps` of the triangle, and within the margin m of the triangle the list was found for: its
+/// line's shadow lies within sqrt(2) m of that triangle's shadow (the map to (u, v) stretches by
+/// sqrt(2) at most), which the edge test below allows for with 2 m, and the segment comes within
+/// m of the plane, which bounds t. The tests there are computed differently from the full scan's
+/// (incrementally), which only moves them by rounding, some 1e-13 against a margin of 1e-6.
 pub fn triangle_crossings_by_lines(
     layout: &Layout,
     body: u32,
     t: &Triangle,
+    cache: &mut SegmentCache,
     scratch: &mut LineScratch,
     out: &mut Vec<Crossing>,
 ) {
@@ -198,18 +244,114 @@ pub fn triangle_crossings_by_lines(
         origin[2] + dims[2] as i64 - 2,
     ];
     let eps = 1e-6 * (1.0 + longest);
-    let slab = eps * area2;
-    let reach = area2 * std::f64::consts::SQRT_2;
+    let moved2 = (0..3)
+        .map(|j| (t.p[j] - cache.at[j]).length_squared())
+        .fold(0.0, f64::max);
+    let room = cache.margin - eps;
+    // Written so that a NaN finds the list anew.
+    if !(room > 0.0 && moved2 <= room * room) {
+        let slack = if cache.margin > 0.0 {
+            let rate = moved2.sqrt() / f64::from(cache.served.max(1));
+            (rate * SLACK_STEPS).clamp(SLACK_MIN, SLACK_MAX)
+        } else {
+            SLACK_MIN
+        };
+        cache.find(t, eps + slack, area2, longest);
+    }
+    cache.served = cache.served.saturating_add(1);
     let project = t.projector();
-    let half_cell = DVec3::splat(0.5);
-    let corners = [t.p[0] - half_cell, t.p[1] - half_cell, t.p[2] - half_cell];
-    let n = t.normal;
-    // The plane value at the node centre of corner 0.
-    let h0 = t.plane_value(DVec3::splat(0.5));
-    scratch.found.clear();
-    scratch.order.clear();
-    for (half, lines) in LINES.iter().enumerate() {
-        let i = 2 * half + 1;
+    // A node farther than the longest link (sqrt 2) from the plane crosses it along no link.
+    let reach = area2 * std::f64::consts::SQRT_2;
+    for s in &cache.segments {
+        let k = s.corner;
+        if (0..3).any(|a| k[a] < lo[a] || k[a] > hi[a]) {
+            continue;
+        }
+        let corner = DVec3::new(k[0] as f64, k[1] as f64, k[2] as f64);
+        let p = corner + DVec3::splat(0.5);
+        let side0 = t.side(p);
+        if side0.1.abs() > reach {
+            continue;
+        }
+        let i = 2 * s.half as usize + 1;
+        let ci = C[i];
+        let side1 = t.side(p + DVec3::new(ci[0] as f64, ci[1] as f64, ci[2] as f64));
+        segment_crossings(layout, body, t, &project, corner, i, side0, side1, out);
+    }
+}
+
+impl SegmentCache {
+    /// Finds the segments that pass within `margin` of `t` (a superset, see
+    /// [`triangle_crossings_by_lines`]) and starting in the box of every start corner of the
+    /// triangles within `margin` of it, sorted in the full scan's order.
+    fn find(&mut self, t: &Triangle, margin: f64, area2: f64, longest: f64) {
+        let tri_lo = t.p[0].min(t.p[1]).min(t.p[2]);
+        let tri_hi = t.p[0].max(t.p[1]).max(t.p[2]);
+        // The full scan's box starts at the nodes whose centre lies within a cell of the
+        // triangle's box (`scan_box`): corner k with k + 1/2 >= lo - 1 and k + 1/2 <= hi + 1.
+        let lo = [0, 1, 2].map(|a| ceil_int(tri_lo[a] - 1.5 - margin));
+        let hi = [0, 1, 2].map(|a| floor_int(tri_hi[a] + 0.5 + margin));
+        let scan = TriangleScan {
+            t,
+            corners: [0, 1, 2].map(|j| t.p[j] - DVec3::splat(0.5)),
+            h0: t.plane_value(DVec3::splat(0.5)),
+            margin,
+            slab: margin * area2,
+            longest,
+            lo,
+            hi,
+        };
+        self.segments.clear();
+        // One instance per direction, so that its axes are constants: a loop over `LINES`
+        // indexed its arrays at run time and kept most of its values on the stack.
+        scan.direction::<0>(&mut self.segments);
+        scan.direction::<1>(&mut self.segments);
+        scan.direction::<2>(&mut self.segments);
+        scan.direction::<3>(&mut self.segments);
+        scan.direction::<4>(&mut self.segments);
+        scan.direction::<5>(&mut self.segments);
+        scan.direction::<6>(&mut self.segments);
+        scan.direction::<7>(&mut self.segments);
+        scan.direction::<8>(&mut self.segments);
+        self.segments.sort_unstable_by_key(Segment::order);
+        self.at = t.p;
+        self.margin = margin;
+        self.served = 0;
+    }
+}
+
+/// What the search of one triangle's segments shares between its directions.
+struct TriangleScan<'a> {
+    t: &'a Triangle,
+    /// The triangle's corners less half a cell, in the lines' corner coordinates.
+    corners: [DVec3; 3],
+    /// The plane value at the node centre of corner 0.
+    h0: f64,
+    margin: f64,
+    /// The margin in plane values (which are distances times |normal|).
+    slab: f64,
+    longest: f64,
+    lo: [i64; 3],
+    hi: [i64; 3],
+}
+
+impl TriangleScan<'_> {
+    /// The segments along the odd direction `2 HALF + 1` that pass within the margin of the
+    /// triangle, starting in the box.
+    #[inline(always)]
+    fn direction<const HALF: usize>(&self, out: &mut Vec<Segment>) {
+        let lines = const { &LINES[HALF] };
+        let Self {
+            t,
+            corners,
+            h0,
+            margin,
+            slab,
+            longest,
+            lo,
+            hi,
+        } = *self;
+        let n = t.normal;
         let s0 = lines.map(corners[0]);
         let s1 = lines.map(corners[1]);
         let s2 = lines.map(corners[2]);
@@ -219,8 +361,8 @@ pub fn triangle_crossings_by_lines(
         let area = e0[0] * e1[1] - e0[1] * e1[0];
         // A shadow of (almost) no area is tested by its box alone: still a superset. Otherwise
         // each edge as a u + b v + c with (a, b) its inward normal, scaled by the shadow's
-        // orientation; a point within 2 eps of the shadow gives every edge at least
-        // -2 eps |e|, and |e| is at most |e_u| + |e_v|.
+        // orientation; a point within 2 m of the shadow gives every edge at least -2 m |e|, and
+        // |e| is at most |e_u| + |e_v|.
         let flat = area.abs() <= 1e-9 * longest * longest;
         let sign = area.signum();
         let edge = |e: [f64; 2], s: [f64; 2]| {
@@ -228,15 +370,15 @@ pub fn triangle_crossings_by_lines(
             [
                 a,
                 b,
-                2.0 * eps * (e[0].abs() + e[1].abs()) - (a * s[0] + b * s[1]),
+                2.0 * margin * (e[0].abs() + e[1].abs()) - (a * s[0] + b * s[1]),
             ]
         };
         let edges = [edge(e0, s0), edge(e1, s1), edge(e2, s2)];
         let (mut u_lo, mut u_hi, mut v_lo, mut v_hi) = (
-            ceil_int(s0[0].min(s1[0]).min(s2[0]) - 2.0 * eps),
-            floor_int(s0[0].max(s1[0]).max(s2[0]) + 2.0 * eps),
-            ceil_int(s0[1].min(s1[1]).min(s2[1]) - 2.0 * eps),
-            floor_int(s0[1].max(s1[1]).max(s2[1]) + 2.0 * eps),
+            ceil_int(s0[0].min(s1[0]).min(s2[0]) - 2.0 * margin),
+            floor_int(s0[0].max(s1[0]).max(s2[0]) + 2.0 * margin),
+            ceil_int(s0[1].min(s1[1]).min(s2[1]) - 2.0 * margin),
+            floor_int(s0[1].max(s1[1]).max(s2[1]) + 2.0 * margin),
         );
         v_lo = v_lo.max(lo[lines.v_axis]);
         v_hi = v_hi.min(hi[lines.v_axis]);
@@ -247,10 +389,11 @@ pub fn triangle_crossings_by_lines(
         // Plane value along the lines: h0 + hu u + hv v at t = 0, g per unit t.
         let (hu, hv) = (n[lines.r] * lines.r_u as f64, n[lines.v_axis]);
         let g = n[lines.m] + n[lines.r] * lines.r_t as f64;
-        let ci = C[i];
-        let c = DVec3::new(ci[0] as f64, ci[1] as f64, ci[2] as f64);
-        for v in v_lo..=v_hi {
-            for u in u_lo..=u_hi {
+        // Half-open ranges: an inclusive range's iterator keeps a flag of its own, which cost
+        // a fifth of the search. The ends are box coordinates, or shadow bounds that a triangle
+        // near i64::MAX would need to reach.
+        for v in v_lo..v_hi.saturating_add(1) {
+            for u in u_lo..u_hi.saturating_add(1) {
                 let (uf, vf) = (u as f64, v as f64);
                 if !flat && edges.iter().any(|[a, b, c]| a * uf + b * vf + c < 0.0) {
                     continue;
@@ -289,48 +432,15 @@ pub fn triangle_crossings_by_lines(
                     t_lo = ceil_int(a.max(box_lo).min(box_hi + 1.0));
                     t_hi = floor_int(b.min(box_hi).max(box_lo - 1.0));
                 }
-                for tt in t_lo..=t_hi {
-                    let k = lines.corner(u, v, tt);
-                    let corner = DVec3::new(k[0] as f64, k[1] as f64, k[2] as f64);
-                    let p = corner + DVec3::splat(0.5);
-                    let side0 = t.side(p);
-                    if side0.1.abs() > reach {
-                        continue;
-                    }
-                    let side1 = t.side(p + c);
-                    let before = scratch.found.len();
-                    segment_crossings(
-                        layout,
-                        body,
-                        t,
-                        &project,
-                        corner,
-                        i,
-                        side0,
-                        side1,
-                        &mut scratch.found,
-                    );
-                    // The full scan's order: box nodes x fastest, then the directions, each
-                    // segment's start link before its end link.
-                    let r = |a: usize| (k[a] - origin[a]) as u64;
-                    let node = r(0) + dims[0] as u64 * (r(1) + dims[1] as u64 * r(2));
-                    let segment = node * (Q as u64 / 2) + half as u64;
-                    for j in before..scratch.found.len() {
-                        scratch
-                            .order
-                            .push((2 * segment + (j - before) as u64, j as u32));
-                    }
+                for tt in t_lo..t_hi.saturating_add(1) {
+                    out.push(Segment {
+                        corner: lines.corner(u, v, tt),
+                        half: HALF as u32,
+                    });
                 }
             }
         }
     }
-    scratch.order.sort_unstable_by_key(|&(key, _)| key);
-    out.extend(
-        scratch
-            .order
-            .iter()
-            .map(|&(_, j)| scratch.found[j as usize]),
-    );
 }
 
 #[cfg(test)]
@@ -378,7 +488,14 @@ mod tests {
         );
         let (mut full, mut lines) = (Vec::new(), Vec::new());
         triangle_crossings(&layout, 0, &t, &mut Vec::new(), &mut full);
-        triangle_crossings_by_lines(&layout, 0, &t, &mut LineScratch::default(), &mut lines);
+        triangle_crossings_by_lines(
+            &layout,
+            0,
+            &t,
+            &mut SegmentCache::default(),
+            &mut LineScratch::default(),
+            &mut lines,
+        );
         assert!(!full.is_empty());
         assert_eq!(full, lines);
     }
@@ -388,11 +505,14 @@ mod tests {
     /// in lattice planes and diagonal planes through lattice nodes (where the plane contains whole
     /// lattice lines and the symbolic perturbation decides), some with corners on nodes, some
     /// thin enough to go to the full scan. One segment missed, or one put out of order, fails.
+    /// Each triangle is scanned with a list of its own and with the list of the one before,
+    /// which lies cells away and must be found anew.
     #[test]
     fn the_line_scan_gives_the_full_scan_exactly() {
         let layout = Layout::new([24, 24, 24], [true, false, true], [[[0.0; 3]; 2]; 3]);
         let mut rng = Mix(5);
         let (mut sides, mut scratch) = (Vec::new(), LineScratch::default());
+        let mut passed_on = SegmentCache::default();
         let (mut full, mut lines) = (Vec::new(), Vec::new());
         let mut crossings = 0;
         for k in 0..4000 {
@@ -417,10 +537,57 @@ mod tests {
             full.clear();
             lines.clear();
             triangle_crossings(&layout, 0, &t, &mut sides, &mut full);
-            triangle_crossings_by_lines(&layout, 0, &t, &mut scratch, &mut lines);
+            let mut own = SegmentCache::default();
+            triangle_crossings_by_lines(&layout, 0, &t, &mut own, &mut scratch, &mut lines);
             assert_eq!(full, lines, "triangle {k}: {p:?}");
+            lines.clear();
+            triangle_crossings_by_lines(&layout, 0, &t, &mut passed_on, &mut scratch, &mut lines);
+            assert_eq!(full, lines, "triangle {k} with the last one's list: {p:?}");
             crossings += full.len();
         }
+        assert!(crossings > 50_000, "the test saw {crossings} crossings");
+    }
+    /// A list serves a moving triangle as long as it holds every segment that can cross it: 120
+    /// triangles (surface elements of 0.5 to 2.5 cells, a third of them across the periodic
+    /// boundary x = 0, so that corners lie at negative coordinates) walk 150 steps each, their
+    /// corners moving up to 0.01 cells a step and, one step in twenty, up to half a cell, and
+    /// every step gives exactly the full scan's crossings. The lists must also have served:
+    /// found again in fewer than one step in four, yet more than once per walk (the walks
+    /// outrun them), so that both the kept and the renewed lists are what was compared.
+    #[test]
+    fn a_kept_list_gives_the_full_scan_exactly_while_its_triangle_moves() {
+        let layout = Layout::new([24, 24, 24], [true, false, true], [[[0.0; 3]; 2]; 3]);
+        let mut rng = Mix(11);
+        let (mut sides, mut scratch) = (Vec::new(), LineScratch::default());
+        let (mut full, mut lines) = (Vec::new(), Vec::new());
+        let (walks, steps) = (120, 150);
+        let (mut finds, mut crossings) = (0, 0);
+        for w in 0..walks {
+            let x = if w % 3 == 0 { 0.3 } else { 12.0 };
+            let centre = DVec3::new(x, 4.0 + 16.0 * rng.next(), 12.0) + rng.unit() * 2.0;
+            let size = 0.5 + 2.0 * rng.next();
+            let mut p = [0, 1, 2].map(|_| centre + rng.unit() * size);
+            let mut cache = SegmentCache::default();
+            for step in 0..steps {
+                let jump = if rng.next() < 0.05 { 0.5 } else { 0.01 };
+                for c in &mut p {
+                    *c += rng.unit() * (jump / 3f64.sqrt());
+                }
+                let t = Triangle::new(p, [0, 1, 2]);
+                full.clear();
+                lines.clear();
+                triangle_crossings(&layout, 0, &t, &mut sides, &mut full);
+                triangle_crossings_by_lines(&layout, 0, &t, &mut cache, &mut scratch, &mut lines);
+                assert_eq!(full, lines, "walk {w}, step {step}: {p:?}");
+                finds += usize::from(cache.served == 1);
+                crossings += full.len();
+            }
+        }
+        assert!(
+            finds > walks && finds < walks * steps / 4,
+            "{finds} lists found in {} steps",
+            walks * steps
+        );
         assert!(crossings > 50_000, "the test saw {crossings} crossings");
     }
 }

@@ -66,7 +66,7 @@ use crate::lattice::C;
 use cover::{ColumnHit, Covered, cover_body};
 use geometry::Triangle;
 use glam::DVec3;
-use line_scan::{LineScratch, triangle_crossings_by_lines};
+use line_scan::{LineScratch, SegmentCache, triangle_crossings_by_lines};
 use rayon::prelude::*;
 use std::collections::HashMap;
 use surface_links::{Crossing, CrossingTable, key};
@@ -150,11 +150,13 @@ struct CoverState {
 
 const NEXT: u32 = 1 << 31;
 
-/// Per chunk of triangles, kept between steps: its crossings and the line scan's scratch.
+/// Per chunk of triangles, kept between steps: its crossings, the line scan's scratch and each
+/// triangle's segments to test.
 #[derive(Debug, Default)]
 struct ChunkScratch {
     out: Vec<Crossing>,
     lines: LineScratch,
+    segments: Vec<SegmentCache>,
 }
 
 /// Bodies of at least this many triangles in all are covered in parallel. Below it one body after
@@ -480,11 +482,18 @@ impl Coupling {
             .zip(self.work.par_iter())
             .for_each(|(scratch, &(body, from, to))| {
                 scratch.out.clear();
-                for t in &triangles[body as usize][from..to] {
+                // A list found for another triangle is still a valid one (see
+                // `triangle_crossings_by_lines`), so a chunk that changes keeps its lists.
+                scratch.segments.resize_with(to - from, Default::default);
+                for (t, segments) in triangles[body as usize][from..to]
+                    .iter()
+                    .zip(&mut scratch.segments)
+                {
                     triangle_crossings_by_lines(
                         layout,
                         body,
                         t,
+                        segments,
                         &mut scratch.lines,
                         &mut scratch.out,
                     );
