@@ -11,7 +11,7 @@
 //! walls are never marked.
 
 use super::Owner;
-use super::geometry::Triangle;
+use super::geometry::{Triangle, ceil_int, floor_int};
 use crate::fluid::links::Layout;
 use glam::DVec3;
 
@@ -49,11 +49,13 @@ pub fn cover_body(
         let lo = t.p[0].min(t.p[1]).min(t.p[2]);
         let hi = t.p[0].max(t.p[1]).max(t.p[2]);
         // Node x = i + 1/2; the perturbation can put a column on the bounding box inside.
-        let range = |l: f64, h: f64| (l - 0.5).floor() as i64..=(h - 0.5).ceil() as i64;
+        // Half-open: an inclusive range's iterator keeps a flag of its own.
+        let range = |l: f64, h: f64| floor_int(l - 0.5)..ceil_int(h - 0.5).saturating_add(1);
+        let shadow = t.shadow();
         for i in range(lo.x, hi.x) {
             for k in range(lo.z, hi.z) {
                 let (x, z) = (i as f64 + 0.5, k as f64 + 0.5);
-                if !t.shadow_contains(x, z) {
+                if !shadow.contains(x, z) {
                     continue;
                 }
                 let height = t.column_height(x, z);

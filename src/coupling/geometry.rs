@@ -84,13 +84,13 @@ impl Triangle {
     /// Whether the perturbed column through (x, z) passes through the triangle's shadow on the
     /// x-z plane. Triangles that are vertical in projection are never crossed.
     pub fn shadow_contains(&self, x: f64, z: f64) -> bool {
-        let area = self.normal.y;
-        if area == 0.0 {
-            return false;
-        }
-        let mut inside = true;
-        for e in 0..3 {
-            let (a, b) = (e, (e + 1) % 3);
+        self.shadow().contains(x, z)
+    }
+
+    /// The triangle's shadow on the x-z plane, set up for testing many columns.
+    pub fn shadow(&self) -> Shadow {
+        let edges = [0, 1, 2].map(|a| {
+            let b = (a + 1) % 3;
             // The edge function from the endpoints in node-index order, so the neighbour that
             // shares this edge (traversed the other way) computes exactly the negated value.
             let (u, v, flip) = if self.nodes[a] < self.nodes[b] {
@@ -98,21 +98,18 @@ impl Triangle {
             } else {
                 (self.p[b], self.p[a], true)
             };
-            let value = (v.x - u.x) * (z - u.z) - (v.z - u.z) * (x - u.x);
-            let positive = if value != 0.0 {
-                value > 0.0
-            } else if v.z != u.z {
+            ShadowEdge {
+                u: [u.x, u.z],
+                d: [v.x - u.x, v.z - u.z],
                 // d/dx of the edge function is -(v.z - u.z); the perturbation moves x first.
-                v.z < u.z
-            } else {
-                v.x > u.x
-            };
-            // The edge function of a -> b is positive exactly when `positive != flip`. Interior
-            // points give every edge the sign of the projected area (b - a) x (c - a) on the
-            // (x, z) axes, which is -normal.y.
-            inside &= (positive != flip) == (area < 0.0);
+                on_edge: if v.z != u.z { v.z < u.z } else { v.x > u.x },
+                flip,
+            }
+        });
+        Shadow {
+            edges,
+            area: self.normal.y,
         }
-        inside
     }
 
     /// Height y at which the plane meets the column through (x, z) (normal.y != 0).
@@ -203,6 +200,66 @@ impl Projector {
         let w = [wa.max(0.0), wb.max(0.0), wc.max(0.0)];
         let s = w[0] + w[1] + w[2];
         Some(w.map(|v| v / s))
+    }
+}
+
+/// floor and ceil as integers, saturating; without SSE4.1 (the baseline target) `f64::floor`
+/// is a library call, which cost the line scan a tenth of its time.
+pub fn floor_int(x: f64) -> i64 {
+    let t = x as i64;
+    if (t as f64) > x {
+        t.saturating_sub(1)
+    } else {
+        t
+    }
+}
+
+pub fn ceil_int(x: f64) -> i64 {
+    let t = x as i64;
+    if (t as f64) < x {
+        t.saturating_add(1)
+    } else {
+        t
+    }
+}
+
+/// One edge of a [`Shadow`]: its first endpoint on the (x, z) axes and the step to the second,
+/// in node-index order.
+#[derive(Clone, Copy, Debug)]
+struct ShadowEdge {
+    u: [f64; 2],
+    d: [f64; 2],
+    /// The side the perturbation puts a column exactly on the edge's line.
+    on_edge: bool,
+    /// Whether node-index order runs against the triangle's own.
+    flip: bool,
+}
+
+/// A triangle's shadow on the x-z plane (see [`Triangle::shadow`]).
+#[derive(Clone, Copy, Debug)]
+pub struct Shadow {
+    edges: [ShadowEdge; 3],
+    /// The triangle's normal.y: minus the shadow's area, twice.
+    area: f64,
+}
+
+impl Shadow {
+    /// Whether the perturbed column through (x, z) passes through the shadow.
+    #[inline]
+    pub fn contains(&self, x: f64, z: f64) -> bool {
+        if self.area == 0.0 {
+            return false;
+        }
+        let mut inside = true;
+        for e in &self.edges {
+            let value = e.d[0] * (z - e.u[1]) - e.d[1] * (x - e.u[0]);
+            let positive = if value != 0.0 { value > 0.0 } else { e.on_edge };
+            // The edge function of a -> b is positive exactly when `positive != flip`. Interior
+            // points give every edge the sign of the projected area (b - a) x (c - a) on the
+            // (x, z) axes, which is -normal.y.
+            inside &= (positive != e.flip) == (self.area < 0.0);
+        }
+        inside
     }
 }
 

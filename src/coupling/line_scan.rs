@@ -13,7 +13,7 @@
 //! a few thousandths of a cell a step do for tens of steps. A triangle too thin for the margin
 //! argument is handed to the full scan. This file decides which segments to test, nothing else.
 
-use super::geometry::Triangle;
+use super::geometry::{Triangle, ceil_int, floor_int};
 use super::surface_links::{Crossing, scan_box, segment_crossings, triangle_crossings};
 use crate::fluid::links::Layout;
 use crate::lattice::{C, Q};
@@ -132,26 +132,6 @@ const LINES: [Lines; Q / 2] = {
     }
     out
 };
-
-/// floor and ceil as integers, saturating; without SSE4.1 (the baseline target) `f64::floor`
-/// is a library call, a tenth of the line scan's time.
-fn floor_int(x: f64) -> i64 {
-    let t = x as i64;
-    if (t as f64) > x {
-        t.saturating_sub(1)
-    } else {
-        t
-    }
-}
-
-fn ceil_int(x: f64) -> i64 {
-    let t = x as i64;
-    if (t as f64) < x {
-        t.saturating_add(1)
-    } else {
-        t
-    }
-}
 
 /// A lattice segment the line scan keeps for testing: from the node of corner `corner` along
 /// the odd direction `2 half + 1`.

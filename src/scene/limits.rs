@@ -265,7 +265,7 @@ impl MemoryEstimate {
     /// Adds what coupling bodies of `nodes` nodes to a lattice of `cells` cells needs: per cell
     /// the covered-cell index and the masks the coupling and the backend keep (10 bytes), per
     /// body node its share of the moving links, their records, forces and owners, the crossings
-    /// they are found from and the link search's scratch (5,000 bytes, measured), counted with
+    /// they are found from and the link search's scratch (5,300 bytes, measured), counted with
     /// the bodies.
     pub fn with_coupling(mut self, cells: u64, nodes: u64) -> Self {
         self.bodies = self
@@ -292,12 +292,14 @@ const COUPLING_BYTES_PER_CELL: u64 = 10;
 /// Host bytes per body node of a coupled run, measured: the 16 x 16 and the 8 x 8 array of the
 /// thesis's cilia (496 nodes each) in the same 480 x 102 x 480 lattice peaked 456 MiB apart
 /// (`/usr/bin/time -v`, 2 steps), 5,020 bytes a node of the 192 cilia between them, of which
-/// the node and its springs take 354; the rest, 4,670, rounded up here. It is about ten moving
-/// links of 32 bytes, their force (16), owner (24) and reflected population (8), the crossings
-/// found for them (two of 48), and the scratch the link search keeps between steps: the chunks'
-/// crossings, the assembly's runs, the table of nearest crossings (twice the next power of two
-/// of their count) and the triangles.
-const COUPLING_BYTES_PER_NODE: u64 = 5_000;
+/// the node and its springs take 354; the rest, 4,670. It is about ten moving links of 32 bytes,
+/// their force (16), owner (24) and reflected population (8), the crossings found for them (two
+/// of 48), and the scratch the link search keeps between steps: the chunks' crossings, the
+/// assembly's runs, the table of nearest crossings (twice the next power of two of their count)
+/// and the triangles. The segments each triangle keeps to test (about six of 32 bytes and a
+/// header of 112, two triangles a node) added 70,500 KiB to the 16 x 16 array's peak, 568 bytes
+/// for each of its 126,976 cilium nodes: 5,238 in all, rounded up here.
+const COUPLING_BYTES_PER_NODE: u64 = 5_300;
 
 /// Memory this process may still allocate, if known: the least of the machine's available
 /// memory (MemAvailable), the address-space limit (`ulimit -v`) less what the process already
