@@ -7,10 +7,11 @@
 //! chunk overlaps the one before), whole chunks only (16, 32), a row of one chunk that is both
 //! its first and its last (16 in f32), whole chunks of fluid cells (the fluid-chunk path, which
 //! sets the lanes that wrap at the row's ends alone) at the row's ends, away from them, and beside
-//! solid cells of the same row (70), and chunks that are entirely solid; every
-//! operator, with a body force and without one (the two-rate operators' branch without source
-//! terms), f64 and f32; and the thermal variant (every operator but MRT), whose lane-wise noise must equal the
-//! per-cell `fluctuations::add_noise` after the scalar collision.
+//! solid cells of the same row (70), whole chunks with a few solid cells (which take that path
+//! too and give their solid lanes back) and mostly solid ones, and chunks that are entirely
+//! solid; every operator, with a body force and without one (the two-rate operators' branch
+//! without source terms), f64 and f32; and the thermal variant (every operator but MRT), whose
+//! lane-wise noise must equal the per-cell `fluctuations::add_noise` after the scalar collision.
 //!
 //! Tolerance: the chunked kernel performs the scalar operations of `collide.rs` in the same order
 //! per cell, so today the two agree to the bit. The bound, 8 ulps of the cell's largest output
@@ -210,7 +211,11 @@ fn check_all<T: Real>() {
     ];
     for (k, size) in sizes.into_iter().enumerate() {
         check::<T>(size, 0.0, FORCE, 100 + k as u64);
+        // A fifth of the cells solid: whole chunks with some solid cells, which take the
+        // fluid-chunk path and give their solid lanes back. Seven tenths: mostly solid chunks,
+        // which take the general path.
         check::<T>(size, 0.2, FORCE, 200 + k as u64);
+        check::<T>(size, 0.7, FORCE, 400 + k as u64);
         // Without a body force the two-rate operators take their branch without source terms.
         check::<T>(size, 0.0, [0.0; 3], 300 + k as u64);
     }

@@ -433,10 +433,10 @@ fn stream_collide_row<T: Real, K: ChunkCollision<T>, const L: usize>(
     let base = nx * row;
     let dst_ptr = out.get() as *const T;
     let mut g: Chunk<T, L> = [[T::zero(); L]; Q];
-    // A whole chunk of fluid cells takes the fluid chunks' path below, at the row's ends too; a
-    // row without solid cells, as most are, is tested once. In a row that crosses a body only the
-    // chunks that hold solid cells take the general path (all of that row's chunks did, a
-    // quarter of the deposition cell's rows).
+    // A whole chunk takes the fluid chunks' path below, at the row's ends too, unless more than
+    // half its cells are solid; a row without solid cells, as most are, is tested once. Only
+    // the chunks that are mostly solid, and rows shorter than a chunk, take the general path (in
+    // a row that crosses a body all chunks did once, a quarter of the deposition cell's rows).
     let fluid_row = !any_set(&solid[base..base + nx]);
     let mut x0 = 0;
     while x0 < nx {
@@ -452,19 +452,39 @@ fn stream_collide_row<T: Real, K: ChunkCollision<T>, const L: usize>(
         }
         let len = L.min(nx - x0);
         let cell0 = base + x0;
-        if len == L && (fluid_row || !any_set(&solid[cell0..cell0 + L])) {
+        let mask = &solid[cell0..cell0 + len];
+        // A whole chunk with at most half its cells solid takes the fluid chunks' path too, its
+        // solid cells keeping what they hold. The general path stores each fluid cell's 19
+        // values one by one; this one reads each solid cell's 19 back instead and stores every
+        // direction whole, which is cheaper up to half a chunk of solid cells.
+        let solids = if fluid_row || len < L {
+            0
+        } else {
+            count_set(mask)
+        };
+        if len == L && solids <= L / 2 {
             let ends = (x0 == 0, x0 + L == nx);
-            // SAFETY: the chunk lies inside its row, which only this task writes, and its cells
-            // are all fluid; the other conditions are those of `stream_collide_row` itself.
+            // SAFETY: the chunk lies inside its row, which only this task writes, and `keep` is
+            // its mask; the other conditions are those of `stream_collide_row` itself.
             unsafe {
                 fluid_chunk(
-                    &mut g, src, &src_row, out, op, n, nx, x0, cell0, ends, streaming,
+                    &mut g,
+                    src,
+                    &src_row,
+                    out,
+                    op,
+                    n,
+                    nx,
+                    x0,
+                    cell0,
+                    ends,
+                    (solids > 0).then_some(mask),
+                    streaming,
                 )
             };
             x0 += L;
             continue;
         }
-        let mask = &solid[cell0..cell0 + len];
         if !mask.iter().all(|s| *s) {
             prefetch::<T, L>(
                 src,
@@ -485,10 +505,10 @@ fn stream_collide_row<T: Real, K: ChunkCollision<T>, const L: usize>(
     }
 }
 
-/// Streams and collides one whole chunk of `L` fluid cells: each direction is one copy, and every
-/// cell is stored. The steps are those of the general path in `stream_collide_row` (prefetch,
-/// gather, collide, store), written out per direction with its c_x a constant and without bounds
-/// checks, which took more than a third of the instructions of a step (callgrind, 96^3 f32 BGK on
+/// Streams and collides one whole chunk of `L` cells: each direction is one copy, and every cell
+/// is stored, the cells that `keep` marks (solid ones) with the values they hold. The steps are
+/// those of the general path in `stream_collide_row` (prefetch, gather, collide, store), written
+/// out per direction with its c_x a constant and without bounds checks, which took more than a third of the instructions of a step (callgrind, 96^3 f32 BGK on
 /// AVX2: 50 of 125 a cell update were scalar index, test and branch instructions).
 ///
 /// At a row's ends (`ends`: the chunk starts the row, ends it, or both) the copy of a direction
@@ -500,9 +520,9 @@ fn stream_collide_row<T: Real, K: ChunkCollision<T>, const L: usize>(
 /// # Safety
 /// `src` holds `Q * n` values and `src_row` the starts of the chunk's source rows as
 /// `stream_collide_row` computes them (rows of `nx` values); `out` points to a lattice of `Q * n`
-/// values whose cells `cell0 .. cell0 + L` no other thread touches meanwhile; `x0 + L <= nx`, and
-/// `ends` is `(x0 == 0, x0 + L == nx)`; with `streaming`, the lattice meets the alignment that
-/// `streaming_stores` checked.
+/// values whose cells `cell0 .. cell0 + L` no other thread touches meanwhile; `x0 + L <= nx`,
+/// `ends` is `(x0 == 0, x0 + L == nx)`, and `keep`, when given, has `L` flags; with `streaming`,
+/// the lattice meets the alignment that `streaming_stores` checked.
 #[expect(
     clippy::too_many_arguments,
     reason = "the chunk, its lattices and where it lies; one call site, inlined"
@@ -519,6 +539,7 @@ unsafe fn fluid_chunk<T: Real, K: ChunkCollision<T>, const L: usize>(
     x0: usize,
     cell0: usize,
     (first, last): (bool, bool),
+    keep: Option<&[bool]>,
     streaming: bool,
 ) {
     // The copies that run one value past a row read inside `src`: before the row only with
@@ -554,6 +575,17 @@ unsafe fn fluid_chunk<T: Real, K: ChunkCollision<T>, const L: usize>(
         }
     });
     op.apply(g, cell0);
+    if let Some(keep) = keep {
+        // The lanes of the cells kept were computed from whatever their sources held (every
+        // lane is computed alone, so no other lane saw them) and now take back the lattice's
+        // values, bit for bit, to be stored again with the rest.
+        for (l, _) in keep.iter().enumerate().filter(|(_, k)| **k) {
+            for (i, gi) in g.iter_mut().enumerate() {
+                // SAFETY: cell cell0 + l of direction i, inside the lattice and this task's.
+                gi[l] = unsafe { *d.add(i * n + cell0 + l) };
+            }
+        }
+    }
     each!(i {
         // SAFETY: per the contract, i * n + cell0 + L <= Q * n, the cells are this task's, and
         // with `streaming` the run starts on a cache line.
@@ -587,6 +619,14 @@ unsafe fn store_run<T: Real, const L: usize>(from: &[T; L], to: *mut T, streamin
     let _ = streaming;
     // SAFETY: per the contract.
     unsafe { std::ptr::copy_nonoverlapping(from.as_ptr(), to, L) };
+}
+
+/// How many flags are set, as one sum over the flags' bytes, which vectorises.
+#[inline(always)]
+fn count_set(flags: &[bool]) -> usize {
+    // SAFETY: a bool is one byte holding 0 or 1, so the flags read as bytes are valid u8s.
+    let bytes = unsafe { std::slice::from_raw_parts(flags.as_ptr() as *const u8, flags.len()) };
+    bytes.iter().map(|&b| usize::from(b)).sum()
 }
 
 /// Whether any flag is set, as one OR over the flags' bytes, which vectorises (`contains` on a
