@@ -14,7 +14,9 @@
 //! argument is handed to the full scan. This file decides which segments to test, nothing else.
 
 use super::geometry::{Triangle, ceil_int, floor_int};
-use super::surface_links::{Crossing, scan_box, segment_crossings, triangle_crossings};
+use super::surface_links::{
+    Crossing, scan_box, segment_cells, segment_crossings, triangle_crossings,
+};
 use crate::fluid::links::Layout;
 use crate::lattice::{C, Q};
 use glam::DVec3;
@@ -134,12 +136,17 @@ const LINES: [Lines; Q / 2] = {
 };
 
 /// A lattice segment the line scan keeps for testing: from the node of corner `corner` along
-/// the odd direction `2 half + 1`.
+/// the odd direction `2 half + 1`, with the cells of its two ends (`NO_CELL` beyond a wall),
+/// which the crossings it makes are keyed by.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 struct Segment {
     corner: [i64; 3],
     half: u32,
+    cells: [u32; 2],
 }
+
+/// A segment end beyond a walled face.
+const NO_CELL: u32 = u32::MAX;
 
 impl Segment {
     /// The full scan's order: nodes x fastest, then the directions.
@@ -236,7 +243,7 @@ pub fn triangle_crossings_by_lines(
         } else {
             SLACK_MIN
         };
-        cache.find(t, eps + slack, area2, longest);
+        cache.find(layout, t, eps + slack, area2, longest);
     }
     cache.served = cache.served.saturating_add(1);
     let project = t.projector();
@@ -256,7 +263,8 @@ pub fn triangle_crossings_by_lines(
         let i = 2 * s.half as usize + 1;
         let ci = C[i];
         let side1 = t.side(p + DVec3::new(ci[0] as f64, ci[1] as f64, ci[2] as f64));
-        segment_crossings(layout, body, t, &project, corner, i, side0, side1, out);
+        let cells = || s.cells.map(|c| (c != NO_CELL).then_some(c as usize));
+        segment_crossings(cells, body, t, &project, corner, i, side0, side1, out);
     }
 }
 
@@ -264,7 +272,7 @@ impl SegmentCache {
     /// Finds the segments that pass within `margin` of `t` (a superset, see
     /// [`triangle_crossings_by_lines`]) and starting in the box of every start corner of the
     /// triangles within `margin` of it, sorted in the full scan's order.
-    fn find(&mut self, t: &Triangle, margin: f64, area2: f64, longest: f64) {
+    fn find(&mut self, layout: &Layout, t: &Triangle, margin: f64, area2: f64, longest: f64) {
         let tri_lo = t.p[0].min(t.p[1]).min(t.p[2]);
         let tri_hi = t.p[0].max(t.p[1]).max(t.p[2]);
         // The full scan's box starts at the nodes whose centre lies within a cell of the
@@ -294,6 +302,17 @@ impl SegmentCache {
         scan.direction::<7>(&mut self.segments);
         scan.direction::<8>(&mut self.segments);
         self.segments.sort_unstable_by_key(Segment::order);
+        for s in &mut self.segments {
+            let k = s.corner;
+            let corner = DVec3::new(k[0] as f64, k[1] as f64, k[2] as f64);
+            // Cell indices are 32-bit in the links; scenes keep a lattice to at most
+            // `MAX_LATTICE_CELLS` = u32::MAX cells, so no cell is numbered `NO_CELL`.
+            s.cells = segment_cells(layout, corner, 2 * s.half as usize + 1).map(|c| {
+                c.map_or(NO_CELL, |c| {
+                    u32::try_from(c).expect("lattice cells are numbered in u32")
+                })
+            });
+        }
         self.at = t.p;
         self.margin = margin;
         self.served = 0;
@@ -416,6 +435,7 @@ impl TriangleScan<'_> {
                     out.push(Segment {
                         corner: lines.corner(u, v, tt),
                         half: HALF as u32,
+                        cells: [NO_CELL; 2],
                     });
                 }
             }

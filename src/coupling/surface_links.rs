@@ -63,14 +63,25 @@ pub(super) fn scan_box(t: &Triangle) -> (DVec3, [usize; 3]) {
     (first, dims)
 }
 
+/// The lattice cells of a segment's two ends, from its start corner (integer-valued) along odd
+/// direction `i`: `None` for an end beyond a walled face.
+#[inline]
+pub(super) fn segment_cells(layout: &Layout, corner: DVec3, i: usize) -> [Option<usize>; 2] {
+    let ci = C[i];
+    let c = DVec3::new(ci[0] as f64, ci[1] as f64, ci[2] as f64);
+    let cell_of = |corner: DVec3| layout.cell_at(corner.to_array().map(|v| v as i64));
+    [cell_of(corner), cell_of(corner + c)]
+}
+
 /// The crossing of the segment from lattice node `corner` (its lower corner, integer-valued) along
 /// odd direction `i` with triangle `t`, given the sides of its two ends: both links of the
-/// segment, or nothing. The one place the crossing is computed, so that the full scan and the line
-/// scan (`line_scan.rs`) give the same crossings bit for bit.
+/// segment, or nothing. `cells` gives the segment's [`segment_cells`], asked for only when it
+/// crosses (the line scan keeps them with its segments). The one place the crossing is computed,
+/// so that the full scan and the line scan (`line_scan.rs`) give the same crossings bit for bit.
 #[inline]
 #[allow(clippy::too_many_arguments)]
 pub(super) fn segment_crossings(
-    layout: &Layout,
+    cells: impl FnOnce() -> [Option<usize>; 2],
     body: u32,
     t: &Triangle,
     project: &super::geometry::Projector,
@@ -97,8 +108,8 @@ pub(super) fn segment_crossings(
         nodes: t.nodes,
         weights: w.map(|v| v as f32),
     };
-    let cell_of = |corner: DVec3| layout.cell_at(corner.to_array().map(|v| v as i64));
-    if let Some(start) = cell_of(corner) {
+    let [start, end] = cells();
+    if let Some(start) = start {
         out.push(Crossing {
             key: key(start, i),
             q: (q as f32).max(Q_MIN),
@@ -106,7 +117,7 @@ pub(super) fn segment_crossings(
             owner,
         });
     }
-    if let Some(start) = cell_of(corner + c) {
+    if let Some(start) = end {
         out.push(Crossing {
             key: key(start, OPPOSITE[i]),
             q: ((1.0 - q) as f32).max(Q_MIN),
@@ -161,7 +172,8 @@ pub fn triangle_crossings(
                 // followed by its opposite); both of its links are recorded.
                 for i in (1..Q).step_by(2) {
                     let side1 = sides[here.wrapping_add_signed(step[i])];
-                    segment_crossings(layout, body, t, &project, corner, i, side0, side1, out);
+                    let cells = || segment_cells(layout, corner, i);
+                    segment_crossings(cells, body, t, &project, corner, i, side0, side1, out);
                 }
             }
         }

@@ -296,9 +296,10 @@ const COUPLING_BYTES_PER_CELL: u64 = 10;
 /// their force (16), owner (24) and reflected population (8), the crossings found for them (two
 /// of 48), and the scratch the link search keeps between steps: the chunks' crossings, the
 /// assembly's runs, the table of nearest crossings (twice the next power of two of their count)
-/// and the triangles. The segments each triangle keeps to test (about six of 32 bytes and a
-/// header of 112, two triangles a node) added 70,500 KiB to the 16 x 16 array's peak, 568 bytes
-/// for each of its 126,976 cilium nodes: 5,238 in all, rounded up here.
+/// and the triangles. The segments each triangle keeps to test (about six of 40 bytes, with the
+/// cells of their ends, and a header of 112, two triangles a node) added 77,028 KiB to the
+/// 16 x 16 array's peak (3 steps), 621 bytes for each of its 126,976 cilium nodes: 5,291 in all,
+/// rounded up here.
 const COUPLING_BYTES_PER_NODE: u64 = 5_300;
 
 /// Memory this process may still allocate, if known: the least of the machine's available
