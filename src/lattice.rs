@@ -170,6 +170,7 @@ const fn mrt_norms() -> [i32; MOMENTS] {
 }
 
 /// Direction `i` as a floating-point vector.
+#[inline]
 pub fn velocity(i: usize) -> [f64; 3] {
     let c = C[i];
     [c[0] as f64, c[1] as f64, c[2] as f64]

@@ -18,7 +18,7 @@ use super::surface_links::{
     Crossing, scan_box, segment_cells, segment_crossings, triangle_crossings,
 };
 use crate::fluid::links::Layout;
-use crate::lattice::{C, Q};
+use crate::lattice::{C, Q, velocity};
 use glam::DVec3;
 
 /// Scratch of [`triangle_crossings_by_lines`] for the full scan it hands thin triangles to,
@@ -261,8 +261,7 @@ pub fn triangle_crossings_by_lines(
             continue;
         }
         let i = 2 * s.half as usize + 1;
-        let ci = C[i];
-        let side1 = t.side(p + DVec3::new(ci[0] as f64, ci[1] as f64, ci[2] as f64));
+        let side1 = t.side(p + DVec3::from(velocity(i)));
         let cells = || s.cells.map(|c| (c != NO_CELL).then_some(c as usize));
         segment_crossings(cells, body, t, &project, corner, i, side0, side1, out);
     }
@@ -303,11 +302,9 @@ impl SegmentCache {
         scan.direction::<8>(&mut self.segments);
         self.segments.sort_unstable_by_key(Segment::order);
         for s in &mut self.segments {
-            let k = s.corner;
-            let corner = DVec3::new(k[0] as f64, k[1] as f64, k[2] as f64);
             // Cell indices are 32-bit in the links; scenes keep a lattice to at most
             // `MAX_LATTICE_CELLS` = u32::MAX cells, so no cell is numbered `NO_CELL`.
-            s.cells = segment_cells(layout, corner, 2 * s.half as usize + 1).map(|c| {
+            s.cells = segment_cells(layout, s.corner, 2 * s.half as usize + 1).map(|c| {
                 c.map_or(NO_CELL, |c| {
                     u32::try_from(c).expect("lattice cells are numbered in u32")
                 })

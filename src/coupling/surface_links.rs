@@ -17,7 +17,7 @@
 use super::Owner;
 use super::geometry::Triangle;
 use crate::fluid::links::Layout;
-use crate::lattice::{C, OPPOSITE, Q};
+use crate::lattice::{C, OPPOSITE, Q, velocity};
 use glam::DVec3;
 
 /// The smallest q a link is given: a wall closer than this to a fluid node is put at this
@@ -63,14 +63,12 @@ pub(super) fn scan_box(t: &Triangle) -> (DVec3, [usize; 3]) {
     (first, dims)
 }
 
-/// The lattice cells of a segment's two ends, from its start corner (integer-valued) along odd
-/// direction `i`: `None` for an end beyond a walled face.
+/// The lattice cells of a segment's two ends, from its start corner along odd direction `i`:
+/// `None` for an end beyond a walled face.
 #[inline]
-pub(super) fn segment_cells(layout: &Layout, corner: DVec3, i: usize) -> [Option<usize>; 2] {
-    let ci = C[i];
-    let c = DVec3::new(ci[0] as f64, ci[1] as f64, ci[2] as f64);
-    let cell_of = |corner: DVec3| layout.cell_at(corner.to_array().map(|v| v as i64));
-    [cell_of(corner), cell_of(corner + c)]
+pub(super) fn segment_cells(layout: &Layout, corner: [i64; 3], i: usize) -> [Option<usize>; 2] {
+    let end = [0, 1, 2].map(|a| corner[a] + C[i][a] as i64);
+    [layout.cell_at(corner), layout.cell_at(end)]
 }
 
 /// The crossing of the segment from lattice node `corner` (its lower corner, integer-valued) along
@@ -96,8 +94,7 @@ pub(super) fn segment_crossings(
     }
     let q = if d0 == d1 { 0.0 } else { d0 / (d0 - d1) };
     let q = q.clamp(0.0, 1.0);
-    let ci = C[i];
-    let c = DVec3::new(ci[0] as f64, ci[1] as f64, ci[2] as f64);
+    let c = DVec3::from(velocity(i));
     let p = corner + DVec3::splat(0.5);
     let x = p + c * q;
     let Some(w) = project.weights(x) else {
@@ -172,7 +169,7 @@ pub fn triangle_crossings(
                 // followed by its opposite); both of its links are recorded.
                 for i in (1..Q).step_by(2) {
                     let side1 = sides[here.wrapping_add_signed(step[i])];
-                    let cells = || segment_cells(layout, corner, i);
+                    let cells = || segment_cells(layout, corner.to_array().map(|v| v as i64), i);
                     segment_crossings(cells, body, t, &project, corner, i, side0, side1, out);
                 }
             }

@@ -508,8 +508,9 @@ fn stream_collide_row<T: Real, K: ChunkCollision<T>, const L: usize>(
 /// Streams and collides one whole chunk of `L` cells: each direction is one copy, and every cell
 /// is stored, the cells that `keep` marks (solid ones) with the values they hold. The steps are
 /// those of the general path in `stream_collide_row` (prefetch, gather, collide, store), written
-/// out per direction with its c_x a constant and without bounds checks, which took more than a third of the instructions of a step (callgrind, 96^3 f32 BGK on
-/// AVX2: 50 of 125 a cell update were scalar index, test and branch instructions).
+/// out per direction with its c_x a constant and without bounds checks, which took more than a
+/// third of the instructions of a step (callgrind, 96^3 f32 BGK on AVX2: 50 of 125 a cell update
+/// were scalar index, test and branch instructions).
 ///
 /// At a row's ends (`ends`: the chunk starts the row, ends it, or both) the copy of a direction
 /// that wraps there reads one value just before or just after the row, which is not the cell's
@@ -621,21 +622,24 @@ unsafe fn store_run<T: Real, const L: usize>(from: &[T; L], to: *mut T, streamin
     unsafe { std::ptr::copy_nonoverlapping(from.as_ptr(), to, L) };
 }
 
-/// How many flags are set, as one sum over the flags' bytes, which vectorises.
+/// The flags as their bytes, for the counts and tests below, which vectorise over bytes.
 #[inline(always)]
-fn count_set(flags: &[bool]) -> usize {
+fn flag_bytes(flags: &[bool]) -> &[u8] {
     // SAFETY: a bool is one byte holding 0 or 1, so the flags read as bytes are valid u8s.
-    let bytes = unsafe { std::slice::from_raw_parts(flags.as_ptr() as *const u8, flags.len()) };
-    bytes.iter().map(|&b| usize::from(b)).sum()
+    unsafe { std::slice::from_raw_parts(flags.as_ptr() as *const u8, flags.len()) }
 }
 
-/// Whether any flag is set, as one OR over the flags' bytes, which vectorises (`contains` on a
-/// `bool` slice tested them one by one: 6 instructions a cell of a 96^3 step).
+/// How many flags are set, as one sum over the flags' bytes.
+#[inline(always)]
+fn count_set(flags: &[bool]) -> usize {
+    flag_bytes(flags).iter().map(|&b| usize::from(b)).sum()
+}
+
+/// Whether any flag is set, as one OR over the flags' bytes (`contains` on a `bool` slice tested
+/// them one by one: 6 instructions a cell of a 96^3 step).
 #[inline(always)]
 fn any_set(flags: &[bool]) -> bool {
-    // SAFETY: a bool is one byte holding 0 or 1, so the flags read as bytes are valid u8s.
-    let bytes = unsafe { std::slice::from_raw_parts(flags.as_ptr() as *const u8, flags.len()) };
-    bytes.iter().fold(0u8, |acc, b| acc | b) != 0
+    flag_bytes(flags).iter().fold(0u8, |acc, b| acc | b) != 0
 }
 
 /// Fills the chunk of cells x0 .. x0 + len with their streamed-in populations g_i(x - c_i), and
