@@ -424,11 +424,16 @@ fn stream_collide_row<T: Real, K: ChunkCollision<T>, const L: usize>(
     let z = row / ny;
     // Start of the source row of each direction, wrapped periodically in y and z (`wrap` compares
     // where a remainder would divide: two divisions per direction and row were 7 % of a 96^3 step).
+    // A direction's source row is one of nine, y - c_y and z - c_z for c_y, c_z in {1, 0, -1},
+    // so the wraps and products are formed for those nine and each direction picks its own
+    // (what a row costs beyond its chunks fell from 764 to 627 instructions; callgrind, 48^3 f32
+    // BGK on AVX2).
+    let sy = [1i64, 0, -1].map(|c| wrap(y as i64 - c, ny));
+    let sz = [1i64, 0, -1].map(|c| wrap(z as i64 - c, nz));
+    let rows: [[usize; 3]; 3] = sz.map(|sz| sy.map(|sy| nx * (sy + ny * sz)));
     let mut src_row = [0usize; Q];
     each!(i {
-        let sy = wrap(y as i64 - C[i][1] as i64, ny);
-        let sz = wrap(z as i64 - C[i][2] as i64, nz);
-        src_row[i] = i * n + nx * (sy + ny * sz);
+        src_row[i] = i * n + rows[(1 - C[i][2]) as usize][(1 - C[i][1]) as usize];
     });
     let base = nx * row;
     let dst_ptr = out.get() as *const T;
