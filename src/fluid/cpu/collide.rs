@@ -225,10 +225,20 @@ pub fn collide_ladd<T: Real>(g: &mut [T; Q], ls: T, lb: T, rho0: T, force: [T; 3
     }
     let post_tr = post[0] + post[1] + post[2];
     let js = [j[0] + force[0], j[1] + force[1], j[2] + force[2]];
-    for i in 0..Q {
-        let pcc = cc_dot(i, post);
-        let cj = dot_c(i, js);
-        g[i] = T::of(W[i]) * (drho + T::of(3.0) * cj + T::of(4.5) * pcc - T::of(1.5) * post_tr);
+    // The rebuild w_i [drho + 3 c_i . j* + 4.5 c_i c_i : P - 1.5 tr P], a pair of opposite
+    // directions at a time: c_i c_i : P is the pair's, c_i . j* changes sign, so the pair shares
+    // its even part and the odd part is added to one and subtracted from the other.
+    let even0 = drho - T::of(1.5) * post_tr;
+    g[0] = T::of(W[0]) * even0;
+    let mut i = 1;
+    while i < Q {
+        let o = OPPOSITE[i];
+        let w = T::of(W[i]);
+        let even = even0 + T::of(4.5) * cc_dot(i, post);
+        let odd = T::of(3.0) * dot_c(i, js);
+        g[i] = w * (even + odd);
+        g[o] = w * (even - odd);
+        i += 2;
     }
 }
 

@@ -210,14 +210,22 @@ fn collide_ladd<T: Real, const L: usize>(
         lanes::<T, L>(|l| j[1][l] + force[1]),
         lanes::<T, L>(|l| j[2][l] + force[2]),
     ];
-    each!(i {
+    // The rebuild a pair of opposite directions at a time, as `collide::collide_ladd` does it.
+    let even0 = lanes::<T, L>(|l| drho[l] - T::of(1.5) * post_tr[l]);
+    let w0 = T::of(W[0]);
+    for l in 0..L {
+        g[0][l] = w0 * even0[l];
+    }
+    each!(i in [1, 3, 5, 7, 9, 11, 13, 15, 17] {
+        let o = OPPOSITE[i];
         let w = T::of(W[i]);
         for l in 0..L {
             // Written out: `array::map` was left a call per lane and direction at opt-level 2.
             let p = [post[0][l], post[1][l], post[2][l], post[3][l], post[4][l], post[5][l]];
-            let pcc = super::collide::cc_dot(i, p);
-            let cj = dot_c(i, &js, l);
-            g[i][l] = w * (drho[l] + T::of(3.0) * cj + T::of(4.5) * pcc - T::of(1.5) * post_tr[l]);
+            let even = even0[l] + T::of(4.5) * super::collide::cc_dot(i, p);
+            let odd = T::of(3.0) * dot_c(i, &js, l);
+            g[i][l] = w * (even + odd);
+            g[o][l] = w * (even - odd);
         }
     });
 }

@@ -649,7 +649,14 @@ fn collide_ladd() -> String {
          \x20   let q_tr = qxx + qyy + qzz;\n\
          \x20   let jsx = jx + fx;\n    let jsy = jy + fy;\n    let jsz = jz + fz;\n",
     );
-    for (i, c) in C.iter().enumerate() {
+    // The rebuild a pair of opposite directions at a time, as `collide::collide_ladd` does it.
+    writeln!(
+        s,
+        "    let e0 = drho - 1.5 * q_tr;\n    let h0 = {} * e0;",
+        f32_lit(W[0])
+    )
+    .expect("write");
+    for (i, c) in C.iter().enumerate().skip(1).step_by(2) {
         let mut pcc: Vec<String> = Vec::new();
         for (a, n) in ["qxx", "qyy", "qzz"].iter().enumerate() {
             if c[a] != 0 {
@@ -665,15 +672,16 @@ fn collide_ladd() -> String {
         }
         let w = f32_lit(W[i]);
         let cj = dot_c(i, ["jsx", "jsy", "jsz"]);
-        let body = if i == 0 {
-            "drho - 1.5 * q_tr".to_string()
-        } else {
-            format!(
-                "drho + 3.0 * {cj} + 4.5 * ({}) - 1.5 * q_tr",
-                pcc.join(" + ")
-            )
-        };
-        writeln!(s, "    let h{i} = {w} * ({body});").expect("write");
+        let o = OPPOSITE[i];
+        writeln!(
+            s,
+            "    let e{i} = e0 + 4.5 * ({});\n\
+             \x20   let d{i} = 3.0 * {cj};\n\
+             \x20   let h{i} = {w} * (e{i} + d{i});\n\
+             \x20   let h{o} = {w} * (e{i} - d{i});",
+            pcc.join(" + ")
+        )
+        .expect("write");
     }
     s
 }
