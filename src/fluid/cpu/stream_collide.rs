@@ -462,11 +462,7 @@ fn stream_collide_row<T: Real, K: ChunkCollision<T>, const L: usize>(
         // solid cells keeping what they hold. The general path stores each fluid cell's 19
         // values one by one; this one reads each solid cell's 19 back instead and stores every
         // direction whole, which is cheaper up to half a chunk of solid cells.
-        let solids = if fluid_row || len < L {
-            0
-        } else {
-            count_set(mask)
-        };
+        let solids = if fluid_row { 0 } else { count_set(mask) };
         if len == L && solids <= L / 2 {
             let ends = (x0 == 0, x0 + L == nx);
             // SAFETY: the chunk lies inside its row, which only this task writes, and `keep` is
@@ -490,7 +486,7 @@ fn stream_collide_row<T: Real, K: ChunkCollision<T>, const L: usize>(
             x0 += L;
             continue;
         }
-        if !mask.iter().all(|s| *s) {
+        if solids < len {
             prefetch::<T, L>(
                 src,
                 (!streaming).then_some(dst_ptr),
