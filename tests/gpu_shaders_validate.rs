@@ -1,9 +1,10 @@
 //! Every generated WGSL kernel parses and validates with naga, for every operator and for layouts
-//! of one, two and three population buffers, in f32 and in 16-bit storage. Needs no GPU: this is what guards the shader
+//! of one, two and three population buffers, in f32 and in 16-bit storage, in two lattices and in
+//! one streamed in place (both arrangements). Needs no GPU: this is what guards the shader
 //! generator in CI on any machine. Errors are printed with their source spans.
 
-use ciliasim::fluid::gpu::codegen::{self, OperatorKind};
-use ciliasim::fluid::gpu::{PopulationLayout, Storage};
+use ciliasim::fluid::gpu::codegen::{self, Arrangement, OperatorKind};
+use ciliasim::fluid::gpu::{PopulationLayout, Storage, Streaming};
 
 fn validate(name: &str, source: &str) {
     let module = naga::front::wgsl::parse_str(source)
@@ -27,6 +28,7 @@ fn layouts() -> Vec<PopulationLayout> {
         directions_per_buffer: d,
         buffers: b,
         storage: Storage::F32,
+        streaming: Streaming::TwoLattices,
     });
     let f16_layouts = f32_layouts.map(|l| PopulationLayout {
         storage: Storage::F16,
@@ -35,20 +37,37 @@ fn layouts() -> Vec<PopulationLayout> {
     f32_layouts.into_iter().chain(f16_layouts).collect()
 }
 
+/// The layouts with the arrangements their lattices take: aligned alone for two lattices, both
+/// for each layout streamed in place.
+fn variants() -> Vec<(PopulationLayout, Arrangement)> {
+    let mut v: Vec<_> = layouts()
+        .into_iter()
+        .map(|l| (l, Arrangement::Aligned))
+        .collect();
+    for l in layouts() {
+        let l = PopulationLayout {
+            streaming: Streaming::InPlace,
+            ..l
+        };
+        v.extend(Arrangement::BOTH.map(|a| (l, a)));
+    }
+    v
+}
+
 #[test]
 fn every_generated_kernel_parses_and_validates_with_naga() {
-    for layout in layouts() {
+    for (layout, a) in variants() {
         for op in [OperatorKind::TwoRate, OperatorKind::Ladd, OperatorKind::Mrt] {
             validate(
                 "stream_collide",
-                &codegen::stream_collide(&layout, op, false, 64),
+                &codegen::stream_collide(&layout, op, false, 64, a),
             );
         }
         // The thermal variants (MRT has none).
         for op in [OperatorKind::TwoRate, OperatorKind::Ladd] {
             validate(
                 "stream_collide",
-                &codegen::stream_collide(&layout, op, true, 64),
+                &codegen::stream_collide(&layout, op, true, 64, a),
             );
         }
         // Every workgroup size a scene may ask for (the size enters the attribute and the
@@ -56,10 +75,10 @@ fn every_generated_kernel_parses_and_validates_with_naga() {
         for size in [32, 128, 256, 1024] {
             validate(
                 "stream_collide",
-                &codegen::stream_collide(&layout, OperatorKind::TwoRate, false, size),
+                &codegen::stream_collide(&layout, OperatorKind::TwoRate, false, size, a),
             );
         }
-        let links = codegen::bounce_back_links(&layout);
+        let links = codegen::bounce_back_links(&layout, a);
         for entry in [
             "bounce_back_links",
             "reflect_moving_links",
@@ -67,11 +86,28 @@ fn every_generated_kernel_parses_and_validates_with_naga() {
         ] {
             validate(entry, &links);
         }
-        let nodes = codegen::update_moving_nodes(&layout);
+        let nodes = codegen::update_moving_nodes(&layout, a);
         validate("update_moving_nodes", &nodes);
         validate("apply_node_flags", &nodes);
-        validate("update_fields", &codegen::update_fields(&layout));
+        validate("update_fields", &codegen::update_fields(&layout, a));
+        if layout.streaming == Streaming::InPlace {
+            validate("align_in_place", &codegen::align_in_place(&layout));
+        }
     }
+}
+
+/// A two-lattice step reads a lattice that is always aligned; asking for its swapped variant is
+/// a bug of the caller, caught before any WGSL is written.
+#[test]
+#[should_panic(expected = "a two-lattice step reads an aligned lattice")]
+fn a_two_lattice_kernel_for_a_swapped_lattice_is_refused() {
+    codegen::stream_collide(
+        &layouts()[0],
+        OperatorKind::TwoRate,
+        false,
+        64,
+        Arrangement::Swapped,
+    );
 }
 
 /// The kernels must be written out direction by direction: a loop over the 19 directions runs 25
@@ -86,7 +122,7 @@ fn the_stream_collide_kernel_has_no_loops_over_directions() {
         (OperatorKind::Ladd, true),
     ];
     for (op, thermal) in variants {
-        let src = codegen::stream_collide(&layouts()[0], op, thermal, 64);
+        let src = codegen::stream_collide(&layouts()[0], op, thermal, 64, Arrangement::Aligned);
         assert!(
             !src.contains("for (") && !src.contains("loop {"),
             "{op:?} kernel contains a loop"
@@ -124,7 +160,7 @@ fn host_and_wgsl_structs_have_the_same_layout() {
     use ciliasim::fluid::Link;
     use ciliasim::fluid::gpu::params::FluidParams;
     use std::mem::{offset_of, size_of};
-    let src = codegen::bounce_back_links(&layouts()[0]);
+    let src = codegen::bounce_back_links(&layouts()[0], Arrangement::Aligned);
     let (params, span) = wgsl_layout(&src, "Params");
     let want: Vec<(String, u32)> = [
         ("nx", offset_of!(FluidParams, nx)),
@@ -179,7 +215,7 @@ fn host_and_wgsl_structs_have_the_same_layout() {
 
     use ciliasim::fluid::NodeChange;
     use ciliasim::fluid::gpu::params::MovingParams;
-    let nodes = codegen::update_moving_nodes(&layouts()[0]);
+    let nodes = codegen::update_moving_nodes(&layouts()[0], Arrangement::Aligned);
     let (change, span) = wgsl_layout(&nodes, "NodeChange");
     let want: Vec<(String, u32)> = [
         ("cell", offset_of!(NodeChange, cell)),

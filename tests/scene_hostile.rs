@@ -633,3 +633,44 @@ fn sixteen_bit_storage_on_the_cpu_backend_is_refused() {
     plan(&f16.replacen("[run]", "[run]\nbackend = \"gpu\"", 1))
         .unwrap_or_else(|e| panic!("f16 on the GPU backend should plan: {e}"));
 }
+
+/// `fluid.streaming` takes two words. Another is refused naming the key and both; "in-place" on
+/// the CPU backend is refused naming the GPU, and on the GPU or `auto` it plans, `auto` planning
+/// the host memory of a GPU run (in-place streaming runs on the GPU whatever `auto` finds).
+#[test]
+fn in_place_streaming_takes_its_two_words_and_is_refused_on_the_cpu_backend() {
+    let with = |value: &str| {
+        BASE.replacen(
+            "collision = \"ladd\"",
+            &format!("collision = \"ladd\"\nstreaming = {value}"),
+            1,
+        )
+    };
+    for hostile in ["\"aa\"", "\"\"", "\"IN-PLACE\"", "\"in-place \""] {
+        let m = plan(&with(hostile)).expect_err("not a streaming scheme");
+        assert!(
+            m.contains("hostile.toml")
+                && m.contains("`fluid.streaming`")
+                && m.contains("\"two-lattices\"")
+                && m.contains("\"in-place\""),
+            "{hostile}: {m}"
+        );
+    }
+    let m = plan(&with("1")).expect_err("a number is not a word");
+    assert!(m.contains("streaming"), "{m}");
+    let in_place = with("\"in-place\"");
+    let m = plan(&in_place.replacen("[run]", "[run]\nbackend = \"cpu\"", 1))
+        .expect_err("in place on the CPU backend");
+    assert!(
+        m.contains("`fluid.streaming`") && m.contains("GPU") && m.contains("two-lattices"),
+        "{m}"
+    );
+    for backend in ["gpu", "auto"] {
+        let p = plan(&in_place.replacen("[run]", &format!("[run]\nbackend = \"{backend}\""), 1))
+            .unwrap_or_else(|e| panic!("in place on {backend} should plan: {e}"));
+        assert_eq!(p.streaming, ciliasim::fluid::gpu::Streaming::InPlace);
+        assert!(p.gpu_only(), "{backend}");
+    }
+    let p = plan(&with("\"two-lattices\"")).expect("two lattices plan anywhere");
+    assert_eq!(p.streaming, ciliasim::fluid::gpu::Streaming::TwoLattices);
+}

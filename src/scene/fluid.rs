@@ -15,6 +15,7 @@ use super::{FluidConfig, SceneError};
 use crate::fluid::Collision;
 use crate::fluid::collision::MrtRates;
 use crate::fluid::fluctuations::Fluctuations;
+use crate::fluid::gpu::Streaming;
 
 /// The MRT rates of `[fluid]`: each key given is finite and in (0, 2), the others take the
 /// d'Humieres et al. (2002) values; `mrt_magic` sets s_q and s_m in place of their keys.
@@ -70,6 +71,7 @@ fn plan_mrt_rates(check: &Check, f: &FluidConfig, tau: f64) -> Result<MrtRates, 
 pub(super) struct FluidPlan {
     pub collision: Collision,
     pub precision: Option<Precision>,
+    pub streaming: Streaming,
     pub rho0: f64,
     pub body_force: [f64; 3],
     pub body_force_omega: f64,
@@ -210,6 +212,18 @@ pub(super) fn plan_fluid(
             ));
         }
     };
+    let streaming = match f.streaming.as_deref() {
+        None | Some("two-lattices") => Streaming::TwoLattices,
+        Some("in-place") => Streaming::InPlace,
+        Some(other) => {
+            return Err(check.invalid(
+                "fluid.streaming",
+                format!("\"{other}\""),
+                "\"two-lattices\" or \"in-place\" (one lattice overwritten in place, GPU backend \
+                 only)",
+            ));
+        }
+    };
     for (key, v) in [
         ("fluid.body_force", f.body_force),
         ("fluid.initial_velocity", f.initial_velocity),
@@ -262,6 +276,7 @@ pub(super) fn plan_fluid(
     Ok(FluidPlan {
         collision,
         precision,
+        streaming,
         rho0,
         body_force: f.body_force,
         body_force_omega,

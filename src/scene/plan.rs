@@ -13,6 +13,7 @@ use super::limits::{Bound, Check, MAX_LATTICE_CELLS, MAX_STEPS, MemoryEstimate, 
 use super::{SceneError, SceneSource};
 use crate::fluid::Collision;
 use crate::fluid::geometry::Shape;
+use crate::fluid::gpu::Streaming;
 use crate::fluid::links::Layout;
 use crate::lattice::CS2;
 use std::path::{Path, PathBuf};
@@ -74,6 +75,8 @@ pub struct Plan {
     pub collision: Collision,
     /// `None` when the scene leaves it to the backend (f64 on the CPU, f32 on the GPU).
     pub precision: Option<Precision>,
+    /// Two population lattices, or one streamed in place (GPU backend only).
+    pub streaming: Streaming,
     pub rho0: f64,
     pub body_force: [f64; 3],
     pub body_force_omega: f64,
@@ -149,14 +152,13 @@ fn host_lattice(
     cells: u64,
     backend: BackendChoice,
     precision: Option<Precision>,
+    gpu_only: bool,
     reads_fields: bool,
 ) -> MemoryEstimate {
     match backend {
         BackendChoice::Gpu => MemoryEstimate::gpu_host(cells, reads_fields),
-        // 16-bit storage runs on the GPU whatever `auto` finds.
-        BackendChoice::Auto if precision == Some(Precision::F16) => {
-            MemoryEstimate::gpu_host(cells, reads_fields)
-        }
+        // 16-bit storage and in-place streaming run on the GPU whatever `auto` finds.
+        BackendChoice::Auto if gpu_only => MemoryEstimate::gpu_host(cells, reads_fields),
         BackendChoice::Cpu | BackendChoice::Auto => MemoryEstimate::fluid(
             cells,
             precision.unwrap_or(Precision::F64).bytes() as u64,
@@ -176,6 +178,12 @@ fn scene_reads_fields(scene: &super::Scene) -> bool {
 }
 
 impl Plan {
+    /// Whether the scene asks for what only the GPU backend does (16-bit storage, in-place
+    /// streaming), so that `auto` means the GPU.
+    pub fn gpu_only(&self) -> bool {
+        self.precision == Some(Precision::F16) || self.streaming == Streaming::InPlace
+    }
+
     /// This plan's memory estimate on `backend`, which a command line may choose over the
     /// scene's: the links and bodies are the same on every backend, the fluid's share is not.
     pub fn memory_on(&self, backend: BackendChoice) -> MemoryEstimate {
@@ -183,6 +191,7 @@ impl Plan {
             self.layout.grid.cells() as u64,
             backend,
             self.precision,
+            self.gpu_only(),
             self.reads_fields(),
         );
         MemoryEstimate {
@@ -381,7 +390,8 @@ impl Plan {
             .backend
             .parse()
             .map_err(|e: String| check.invalid("run.backend", format!("\"{}\"", r.backend), e))?;
-        let lattice = host_lattice(cells, backend, f.precision, scene_reads_fields(s));
+        let gpu_only = f.precision == Some(Precision::F16) || f.streaming == Streaming::InPlace;
+        let lattice = host_lattice(cells, backend, f.precision, gpu_only, scene_reads_fields(s));
         check_memory(&check, "domain.size", &lattice, "reduce domain.size")?;
         let layout = Layout::new(size, periodic, wall_velocity);
         let shapes = super::geometry::plan_obstacles(&check, &s.obstacles, &layout)?;
@@ -400,6 +410,13 @@ impl Plan {
                 "fluid.precision",
                 "\"f16\"",
                 "\"f32\" or \"f64\" on the CPU backend (16-bit storage is a GPU option)",
+            ));
+        }
+        if f.streaming == Streaming::InPlace && backend == BackendChoice::Cpu {
+            return Err(check.invalid(
+                "fluid.streaming",
+                "\"in-place\"",
+                "\"two-lattices\" on the CPU backend (in-place streaming is a GPU option)",
             ));
         }
         let check_every = check.steps("run.check_every", r.check_every, 1)?;
@@ -528,6 +545,7 @@ impl Plan {
             shapes,
             collision,
             precision: f.precision,
+            streaming: f.streaming,
             rho0: f.rho0,
             body_force: f.body_force,
             body_force_omega: f.body_force_omega,

@@ -252,7 +252,7 @@ pub fn open_backend(
         // lacks); otherwise the CPU backend, which ran 2 to 4 times faster than the software
         // adapter on 2 cores, even in f64 (README, throughput).
         BackendChoice::Auto => {
-            plan.precision == Some(Precision::F16)
+            plan.gpu_only()
                 || (plan.precision != Some(Precision::F64)
                     && crate::fluid::gpu::hardware_gpu_present())
         }
@@ -270,7 +270,7 @@ pub fn open_backend(
         } else {
             Storage::F32
         };
-        let mut gpu = GpuFluid::with_storage(GpuDevice::open()?, setup, storage)?;
+        let mut gpu = GpuFluid::with_layout(GpuDevice::open()?, setup, storage, plan.streaming)?;
         if let Some(size) = plan.workgroup {
             gpu.set_stream_workgroup(size)?;
         }
@@ -281,6 +281,13 @@ pub fn open_backend(
                 "fluid.workgroup sets the GPU's stream-collide kernel; this run is on the CPU \
                  backend, which has no workgroups"
             );
+        }
+        if plan.streaming == crate::fluid::gpu::Streaming::InPlace {
+            return Err(FluidError::Gpu(
+                "in-place streaming is a GPU option; the CPU backend keeps two lattices (leave \
+                 fluid.streaming out, or run on the GPU backend)"
+                    .into(),
+            ));
         }
         match plan.precision.unwrap_or(Precision::F64) {
             Precision::F64 => Box::new(CpuFluid::<f64>::new(setup)?),

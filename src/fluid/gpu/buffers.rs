@@ -5,6 +5,10 @@
 //! 128 MiB (lavapipe), so one lattice is split into several buffers, each holding whole directions:
 //! direction i lives in buffer i / D at element (i % D) * cells + c, with D directions per buffer.
 //! This module plans the split from the adapter's limits; it allocates nothing.
+//!
+//! A run keeps either two lattices (a step pulls from one into the other) or one, which each step
+//! overwrites in place ([`Streaming::InPlace`], the AA pattern): half the memory, so twice the grid
+//! on the same card, for the same arithmetic.
 
 use crate::fluid::{FluidError, Grid};
 use crate::lattice::Q;
@@ -36,6 +40,61 @@ impl Storage {
     }
 }
 
+/// How a step moves the populations between cells.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Streaming {
+    /// Pull from the last step's lattice into a second one; the two then trade places.
+    #[default]
+    TwoLattices,
+    /// One lattice overwritten in place, the AA pattern of Bailey et al. (2009). Steps alternate
+    /// between two ways of storing the post-collision populations f*_i(x):
+    /// - aligned, at (x, i), as a two-lattice run stores them. A step from it reads (x - c_i, i),
+    ///   the pull, and writes f*_i(x) to (x + c_i, opposite(i)), the slots it read;
+    /// - swapped, at (x + c_i, opposite(i)). A step from it reads and writes the cell's own slots:
+    ///   f_i(x) at (x, opposite(i)), f*_i(x) back to (x, i), which is aligned again.
+    ///
+    /// Every kernel that touches populations exists for both and reaches the same f*_i(x) through
+    /// either, so the values are those of two lattices to the bit (`tests/gpu_in_place.rs`).
+    InPlace,
+}
+
+impl Streaming {
+    /// Population lattices the run keeps on the device.
+    pub fn copies(self) -> u64 {
+        match self {
+            Streaming::TwoLattices => 2,
+            Streaming::InPlace => 1,
+        }
+    }
+
+    /// The scene's word for it (`fluid.streaming`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Streaming::TwoLattices => "two-lattices",
+            Streaming::InPlace => "in-place",
+        }
+    }
+
+    /// Storage bindings a kernel needs for `buffers` population buffers a lattice: with two
+    /// lattices stream_collide binds both plus the solid mask; update_fields binds one lattice and
+    /// four field arrays (the links and the node changes bind one lattice and three arrays).
+    fn bindings_needed(self, buffers: usize) -> u32 {
+        match self {
+            Streaming::TwoLattices => (2 * buffers + 1).max(buffers + 4) as u32,
+            Streaming::InPlace => (buffers + 4) as u32,
+        }
+    }
+
+    /// The most population buffers a lattice may use under `limit` storage bindings a stage.
+    fn max_buffers(self, limit: u32) -> u64 {
+        match self {
+            Streaming::TwoLattices => (limit.saturating_sub(1) / 2).min(limit.saturating_sub(4)),
+            Streaming::InPlace => limit.saturating_sub(4),
+        }
+        .into()
+    }
+}
+
 /// The split of one lattice over storage buffers.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct PopulationLayout {
@@ -45,6 +104,7 @@ pub struct PopulationLayout {
     /// Number of storage buffers per lattice.
     pub buffers: usize,
     pub storage: Storage,
+    pub streaming: Streaming,
 }
 
 /// The adapter limits the plan depends on (a subset of `wgpu::Limits`, so planning is testable
@@ -65,12 +125,12 @@ impl MemoryLimits {
             .min(u32::MAX as u64)
     }
 
-    /// What the storage bindings the kernels may use can hold for the two lattices: stream_collide
-    /// binds both lattices and the solid mask, and a lattice never needs more than one binding per
+    /// What the storage bindings the kernels may use can hold for the lattices of `streaming`
+    /// (see [`Streaming::bindings_needed`]); a lattice never needs more than one binding per
     /// direction. This is the "available" figure of [`FluidError::OutOfMemory`].
-    pub fn population_capacity(&self) -> u64 {
-        let max_buffers = (self.max_storage_buffers_per_shader_stage.saturating_sub(1) / 2) as u64;
-        2 * max_buffers.min(Q as u64) * self.per_binding()
+    pub fn population_capacity(&self, streaming: Streaming) -> u64 {
+        let max_buffers = streaming.max_buffers(self.max_storage_buffers_per_shader_stage);
+        streaming.copies() * max_buffers.min(Q as u64) * self.per_binding()
     }
 }
 
@@ -84,30 +144,35 @@ impl From<&wgpu::Limits> for MemoryLimits {
     }
 }
 
-/// Storage bindings of the kernels beyond the population buffers: stream_collide binds two lattices
-/// plus the solid mask; update_fields binds one lattice and four field arrays.
-fn storage_bindings_needed(buffers: usize) -> u32 {
-    (2 * buffers + 1).max(buffers + 4) as u32
-}
-
 impl PopulationLayout {
     /// Plans the split of a grid stored in f32, or explains why it does not fit.
     pub fn plan(grid: &Grid, limits: &MemoryLimits) -> Result<Self, FluidError> {
         Self::plan_stored(grid, limits, Storage::F32)
     }
 
-    /// Plans the split of a grid stored in `storage`.
+    /// Plans the split of a grid stored in `storage`, in two lattices.
     pub fn plan_stored(
         grid: &Grid,
         limits: &MemoryLimits,
         storage: Storage,
     ) -> Result<Self, FluidError> {
+        Self::plan_streamed(grid, limits, storage, Streaming::TwoLattices)
+    }
+
+    /// Plans the split of a grid stored in `storage`, in the lattices `streaming` keeps.
+    pub fn plan_streamed(
+        grid: &Grid,
+        limits: &MemoryLimits,
+        storage: Storage,
+        streaming: Streaming,
+    ) -> Result<Self, FluidError> {
         let cells = grid.cells();
         let value = storage.value_bytes();
-        let needed = grid.population_bytes(value as usize);
-        let per_binding = limits.per_binding();
+        let copies = streaming.copies();
         let per_direction = cells as u64 * value;
-        let available = limits.population_capacity();
+        let needed = copies * Q as u64 * per_direction;
+        let per_binding = limits.per_binding();
+        let available = limits.population_capacity(streaming);
         let oom = || FluidError::OutOfMemory {
             cells,
             needed,
@@ -122,18 +187,15 @@ impl PopulationLayout {
         }
         let buffers = Q.div_ceil(fit.min(Q));
         let directions_per_buffer = Q.div_ceil(buffers);
-        if storage_bindings_needed(buffers) > limits.max_storage_buffers_per_shader_stage {
+        if streaming.bindings_needed(buffers) > limits.max_storage_buffers_per_shader_stage {
             // A direction cannot be split across bindings: what the bindings hold for this grid
             // is whole directions, `fit` to a binding, which is less than their raw capacity.
-            let max_buffers = (limits
-                .max_storage_buffers_per_shader_stage
-                .saturating_sub(1)
-                / 2) as u64;
+            let max_buffers = streaming.max_buffers(limits.max_storage_buffers_per_shader_stage);
             let directions = (max_buffers * fit as u64).min(Q as u64);
             return Err(FluidError::OutOfMemory {
                 cells,
                 needed,
-                available: 2 * directions * per_direction,
+                available: copies * directions * per_direction,
             });
         }
         Ok(Self {
@@ -141,6 +203,7 @@ impl PopulationLayout {
             directions_per_buffer,
             buffers,
             storage,
+            streaming,
         })
     }
 
@@ -220,6 +283,36 @@ mod tests {
                 assert!(available < needed);
             }
             other => panic!("expected OutOfMemory, got {other}"),
+        }
+    }
+
+    /// The same array in one lattice of 16-bit values: two directions (2 x 47 MB) fit a binding,
+    /// so 10 buffers, and its kernels bind at most 14 storage buffers (update_fields: the lattice
+    /// and four fields), within lavapipe's 16. In f32 one lattice still needs 19 buffers (23
+    /// bindings), and its error counts one copy: 12 bindings of one direction each.
+    #[test]
+    fn in_place_16_bit_storage_holds_the_array_that_two_lattices_cannot() {
+        let grid = Grid::new(480, 102, 480);
+        let l =
+            PopulationLayout::plan_streamed(&grid, &lavapipe(), Storage::F16, Streaming::InPlace)
+                .expect("one 16-bit lattice fits");
+        assert_eq!((l.buffers, l.directions_per_buffer), (10, 2));
+        assert!(Streaming::InPlace.bindings_needed(l.buffers) <= 16);
+        assert!((0..l.buffers).all(|b| l.buffer_bytes(b) <= 128 << 20));
+        assert!(
+            PopulationLayout::plan_stored(&grid, &lavapipe(), Storage::F16).is_err(),
+            "two 16-bit lattices need 2 x 10 + 1 bindings"
+        );
+        let per_direction = grid.cells() as u64 * 4;
+        match PopulationLayout::plan_streamed(&grid, &lavapipe(), Storage::F32, Streaming::InPlace)
+        {
+            Err(FluidError::OutOfMemory {
+                needed, available, ..
+            }) => {
+                assert_eq!(needed, 19 * per_direction);
+                assert_eq!(available, 12 * per_direction);
+            }
+            other => panic!("expected OutOfMemory, got {other:?}"),
         }
     }
 }

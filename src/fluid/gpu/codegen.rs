@@ -9,7 +9,7 @@
 //! It builds strings and nothing else: no wgpu, no device. `tests/gpu_shaders_validate.rs` parses and
 //! validates every variant with naga.
 
-use super::buffers::{HALF_SCALE, PopulationLayout, Storage};
+use super::buffers::{HALF_SCALE, PopulationLayout, Storage, Streaming};
 use crate::fluid::{NO_UPSTREAM, fluctuations};
 use crate::lattice::{C, MOMENTS, MRT_BASIS, MRT_NORMS, MRT_ODD, OPPOSITE, Q, W};
 use std::fmt::Write;
@@ -23,6 +23,23 @@ const STREAM_COLLIDE: &str = include_str!("../../../shaders/stream_collide.wgsl"
 const BOUNCE_BACK_LINKS: &str = include_str!("../../../shaders/bounce_back_links.wgsl");
 const UPDATE_FIELDS: &str = include_str!("../../../shaders/update_fields.wgsl");
 const UPDATE_MOVING_NODES: &str = include_str!("../../../shaders/update_moving_nodes.wgsl");
+const ALIGN_IN_PLACE: &str = include_str!("../../../shaders/align_in_place.wgsl");
+
+/// Where a lattice holds the post-collision population f*_i(x) (see [`Streaming::InPlace`]).
+/// A two-lattice run is always aligned.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Arrangement {
+    /// At (x, i).
+    Aligned,
+    /// At (x + c_i, opposite(i)), after an odd number of in-place steps.
+    Swapped,
+}
+
+impl Arrangement {
+    /// Both, aligned first: the arrangement a lattice is in before the steps of even and of odd
+    /// index.
+    pub const BOTH: [Arrangement; 2] = [Arrangement::Aligned, Arrangement::Swapped];
+}
 
 /// Which collision body the stream-collide pipeline is specialised for.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -38,32 +55,45 @@ pub enum OperatorKind {
 /// The WGSL source of `stream_collide` for a population layout and an operator, with thermal
 /// noise added after the collision when `thermal` (twin of `fluctuations::add_noise`; the
 /// uniform's `noise_kt` and `noise_key` set it).
+///
+/// With two lattices it pulls from `src` into `dst` (`arrangement` is then aligned); in place it
+/// reads and writes the one lattice's slots of f_i(x) and f*_i(x) for the `arrangement` the
+/// lattice is in before the step (see [`Streaming::InPlace`]).
 pub fn stream_collide(
     layout: &PopulationLayout,
     op: OperatorKind,
     thermal: bool,
     workgroup: u32,
+    arrangement: Arrangement,
 ) -> String {
     let s = layout.buffers as u32;
+    let in_place = layout.streaming == Streaming::InPlace;
+    assert!(
+        in_place || arrangement == Arrangement::Aligned,
+        "a two-lattice step reads an aligned lattice"
+    );
+    // (direction, cell) of the slot f_i(x) is read from and of the one f*_i(x) is stored to.
+    let slots = |i: usize| -> ((usize, String), (usize, String)) {
+        let o = OPPOSITE[i];
+        match (in_place, arrangement) {
+            (false, _) => ((i, shifted_cell(i, -1, "", "nx", "ny")), (i, "cell".into())),
+            (true, Arrangement::Aligned) => (
+                (i, shifted_cell(i, -1, "", "nx", "ny")),
+                (o, shifted_cell(i, 1, "", "nx", "ny")),
+            ),
+            (true, Arrangement::Swapped) => ((o, "cell".into()), (i, "cell".into())),
+        }
+    };
+    let (src, dst) = if in_place {
+        ("lattice", "lattice")
+    } else {
+        ("src", "dst")
+    };
     let mut pull = String::new();
-    for (i, c) in C.iter().enumerate() {
-        let pick = |v: i32, m: &str, p: &str, o: &str| match v {
-            1 => m.to_string(),
-            -1 => p.to_string(),
-            _ => o.to_string(),
-        };
-        let src = format!(
-            "{} + nx * ({} + ny * {})",
-            pick(c[0], "xm", "xp", "x"),
-            pick(c[1], "ym", "yp", "y"),
-            pick(c[2], "zm", "zp", "z")
-        );
-        writeln!(
-            pull,
-            "    let g{i} = {};",
-            access(layout, "src", i, &format!("({src})"))
-        )
-        .expect("write to String");
+    for i in 0..Q {
+        let ((d, from), _) = slots(i);
+        writeln!(pull, "    let g{i} = {};", access(layout, src, d, &from))
+            .expect("write to String");
     }
     let mut collide = match op {
         OperatorKind::TwoRate => collide_two_rate(),
@@ -80,18 +110,26 @@ pub fn stream_collide(
     let stored = if thermal { "t" } else { "h" };
     let mut store = String::new();
     for i in 0..Q {
+        let (_, (d, to)) = slots(i);
         let value = format!("{stored}{i}");
-        writeln!(store, "    {}", store_to(layout, "dst", i, "cell", &value))
-            .expect("write to String");
+        writeln!(store, "    {}", store_to(layout, dst, d, &to, &value)).expect("write to String");
     }
+    let (src_bindings, dst_bindings) = if in_place {
+        (bindings(layout, "lattice", 2, "read_write"), String::new())
+    } else {
+        (
+            bindings(layout, "src", 2, "read"),
+            bindings(layout, "dst", 2 + s, "read_write"),
+        )
+    };
     with_storage(
         layout,
         fill(
             STREAM_COLLIDE,
             &[
                 ("COMMON", common(workgroup)),
-                ("SRC_BINDINGS", bindings(layout, "src", 2, "read")),
-                ("DST_BINDINGS", bindings(layout, "dst", 2 + s, "read_write")),
+                ("SRC_BINDINGS", src_bindings),
+                ("DST_BINDINGS", dst_bindings),
                 ("NOISE_FUNCTIONS", noise_functions),
                 ("PULL", pull),
                 ("COLLIDE", collide),
@@ -101,28 +139,87 @@ pub fn stream_collide(
     )
 }
 
-/// `population(i, cell)` and `set_population(i, cell, value)` for a direction known only at run
-/// time, over the layout's population buffers named `lattice`.
-fn dynamic_access(layout: &PopulationLayout) -> String {
-    let mut dynamic = String::from(
+/// The index of cell (`{p}x`, `{p}y`, `{p}z`) + `sign` c_i, from the wrapped neighbour
+/// coordinates [`coordinates`] declares with prefix `p`; `nx` and `ny` name the grid's sizes.
+fn shifted_cell(i: usize, sign: i32, p: &str, nx: &str, ny: &str) -> String {
+    let pick = |v: i32, a: &str| match v * sign {
+        1 => format!("{p}{a}p"),
+        -1 => format!("{p}{a}m"),
+        _ => format!("{p}{a}"),
+    };
+    let c = C[i];
+    format!(
+        "({} + {nx} * ({} + {ny} * {}))",
+        pick(c[0], "x"),
+        pick(c[1], "y"),
+        pick(c[2], "z")
+    )
+}
+
+/// `let {p}x = ...;` and the wrapped neighbour coordinates `{p}xm`, `{p}xp`, ... of `cell`.
+fn coordinates(cell: &str, p: &str) -> String {
+    let mut s = format!(
+        "    let {p}x = {cell} % grid_nx;\n    let {p}yz = {cell} / grid_nx;\n    \
+         let {p}y = {p}yz % grid_ny;\n    let {p}z = {p}yz / grid_ny;\n"
+    );
+    for (a, n) in [("x", "grid_nx"), ("y", "grid_ny"), ("z", "grid_nz")] {
+        writeln!(
+            s,
+            "    let {p}{a}m = select({p}{a} - 1u, {n} - 1u, {p}{a} == 0u);\n    \
+             let {p}{a}p = select({p}{a} + 1u, 0u, {p}{a} + 1u == {n});"
+        )
+        .expect("write");
+    }
+    s
+}
+
+/// The declarations the slot expressions of [`slot_of`] need for `cell` (none when aligned).
+fn slot_setup(arrangement: Arrangement, cell: &str) -> String {
+    match arrangement {
+        Arrangement::Aligned => String::new(),
+        Arrangement::Swapped => coordinates(cell, "s_"),
+    }
+}
+
+/// (direction, cell) of the slot holding f*_i(`cell`) in a lattice of `arrangement`.
+fn slot_of(arrangement: Arrangement, i: usize, cell: &str) -> (usize, String) {
+    match arrangement {
+        Arrangement::Aligned => (i, cell.to_string()),
+        Arrangement::Swapped => (OPPOSITE[i], shifted_cell(i, 1, "s_", "grid_nx", "grid_ny")),
+    }
+}
+
+/// `population(i, cell)` and `set_population(i, cell, value)`, f*_i(cell), for a direction known
+/// only at run time, over the layout's population buffers named `lattice` in `arrangement`.
+fn dynamic_access(layout: &PopulationLayout, arrangement: Arrangement) -> String {
+    let setup = slot_setup(arrangement, "cell");
+    let mut dynamic = format!(
         "// Population i of a cell for a direction known only at run time.\n\
-         fn population(i: u32, cell: u32) -> f32 {\n    let n = params.cells;\n    switch i {\n",
+         fn population(i: u32, cell: u32) -> f32 {{\n    let n = params.cells;\n{setup}    \
+         switch i {{\n"
     );
     for i in 0..Q {
+        let (d, at) = slot_of(arrangement, i, "cell");
         writeln!(
             dynamic,
             "        case {i}u: {{ return {}; }}",
-            access(layout, "lattice", i, "cell")
+            access(layout, "lattice", d, &at)
         )
         .expect("write");
     }
     dynamic.push_str("        default: { return 0.0; }\n    }\n}\n\n");
-    dynamic.push_str("fn set_population(i: u32, cell: u32, value: f32) {\n    let n = params.cells;\n    switch i {\n");
+    write!(
+        dynamic,
+        "fn set_population(i: u32, cell: u32, value: f32) {{\n    let n = params.cells;\n\
+         {setup}    switch i {{\n"
+    )
+    .expect("write");
     for i in 0..Q {
+        let (d, at) = slot_of(arrangement, i, "cell");
         writeln!(
             dynamic,
             "        case {i}u: {{ {} }}",
-            store_to(layout, "lattice", i, "cell", "value")
+            store_to(layout, "lattice", d, &at, "value")
         )
         .expect("write");
     }
@@ -130,14 +227,15 @@ fn dynamic_access(layout: &PopulationLayout) -> String {
     dynamic
 }
 
-/// `let g0 = ...; ... let g18 = ...;`: the populations of `cell` in the buffers named `lattice`.
-fn load_at_cell(layout: &PopulationLayout) -> String {
-    let mut load = String::new();
+/// `let g0 = ...; ... let g18 = ...;`: f*_i of `cell` in the buffers named `lattice`.
+fn load_at_cell(layout: &PopulationLayout, arrangement: Arrangement) -> String {
+    let mut load = slot_setup(arrangement, "cell");
     for i in 0..Q {
+        let (d, at) = slot_of(arrangement, i, "cell");
         writeln!(
             load,
             "    let g{i} = {};",
-            access(layout, "lattice", i, "cell")
+            access(layout, "lattice", d, &at)
         )
         .expect("write to String");
     }
@@ -145,16 +243,23 @@ fn load_at_cell(layout: &PopulationLayout) -> String {
 }
 
 /// `let drho = g_0 + ... + g_18` at `cell`.
-fn drho_at_cell(layout: &PopulationLayout) -> String {
+fn drho_at_cell(layout: &PopulationLayout, arrangement: Arrangement) -> String {
     let terms: Vec<String> = (0..Q)
-        .map(|i| access(layout, "lattice", i, "cell"))
+        .map(|i| {
+            let (d, at) = slot_of(arrangement, i, "cell");
+            access(layout, "lattice", d, &at)
+        })
         .collect();
-    format!("    let drho = {};\n", terms.join(" + "))
+    format!(
+        "{}    let drho = {};\n",
+        slot_setup(arrangement, "cell"),
+        terms.join(" + ")
+    )
 }
 
 /// The WGSL source of `bounce_back_links` (the fixed links and the two phases of the moving
 /// links) for a population layout.
-pub fn bounce_back_links(layout: &PopulationLayout) -> String {
+pub fn bounce_back_links(layout: &PopulationLayout, arrangement: Arrangement) -> String {
     with_storage(
         layout,
         fill(
@@ -165,16 +270,16 @@ pub fn bounce_back_links(layout: &PopulationLayout) -> String {
                     "LATTICE_BINDINGS",
                     bindings(layout, "lattice", binding::LINK_LATTICE, "read_write"),
                 ),
-                ("DYNAMIC_ACCESS", dynamic_access(layout)),
-                ("DRHO_AT_CELL", drho_at_cell(layout)),
+                ("DYNAMIC_ACCESS", dynamic_access(layout, arrangement)),
+                ("DRHO_AT_CELL", drho_at_cell(layout, arrangement)),
             ],
         ),
     )
 }
 
 /// The WGSL source of `update_moving_nodes` and `apply_node_flags` for a population layout.
-pub fn update_moving_nodes(layout: &PopulationLayout) -> String {
-    let load = load_at_cell(layout);
+pub fn update_moving_nodes(layout: &PopulationLayout, arrangement: Arrangement) -> String {
+    let load = load_at_cell(layout, arrangement);
     let pick = |v: i32, m: &str, p: &str, o: &str| match v {
         1 => p.to_string(),
         -1 => m.to_string(),
@@ -212,8 +317,8 @@ pub fn update_moving_nodes(layout: &PopulationLayout) -> String {
                     "LATTICE_BINDINGS",
                     bindings(layout, "lattice", binding::NODES_LATTICE, "read_write"),
                 ),
-                ("DYNAMIC_ACCESS", dynamic_access(layout)),
-                ("DRHO_AT_CELL", drho_at_cell(layout)),
+                ("DYNAMIC_ACCESS", dynamic_access(layout, arrangement)),
+                ("DRHO_AT_CELL", drho_at_cell(layout, arrangement)),
                 ("LOAD_AT_CELL", load),
                 ("MOMENTS", moments()),
                 ("NEIGHBOUR_DENSITIES", neighbours),
@@ -224,9 +329,9 @@ pub fn update_moving_nodes(layout: &PopulationLayout) -> String {
 }
 
 /// The WGSL source of `update_fields` for a population layout.
-pub fn update_fields(layout: &PopulationLayout) -> String {
+pub fn update_fields(layout: &PopulationLayout, arrangement: Arrangement) -> String {
     let s = layout.buffers as u32;
-    let load = load_at_cell(layout);
+    let load = load_at_cell(layout, arrangement);
     let first_field = 1 + s;
     with_storage(
         layout,
@@ -241,6 +346,48 @@ pub fn update_fields(layout: &PopulationLayout) -> String {
                 ("FIELD_BINDING_3", (first_field + 3).to_string()),
                 ("LOAD_AT_CELL", load),
                 ("MOMENTS", moments()),
+            ],
+        ),
+    )
+}
+
+/// The WGSL source of `align_in_place`, which turns a swapped in-place lattice into an aligned one
+/// (or back: the exchange is its own inverse). The slots (x, i) and (x + c_i, opposite(i)) of a
+/// direction i of the lower half of each pair hold f*_i(x) and f*_opposite(i)(x + c_i) when
+/// aligned and the two the other way round when swapped; every such pair is one cell's and one
+/// direction's, so each thread exchanges nine pairs that no other thread touches. Solid cells are
+/// exchanged too: the stored bits move, unchanged, whatever they hold.
+pub fn align_in_place(layout: &PopulationLayout) -> String {
+    let mut exchange = coordinates("cell", "s_");
+    for i in 0..Q {
+        let o = OPPOSITE[i];
+        if o <= i {
+            continue;
+        }
+        let here = element(layout, "lattice", i, "cell");
+        let there = element(
+            layout,
+            "lattice",
+            o,
+            &shifted_cell(i, 1, "s_", "grid_nx", "grid_ny"),
+        );
+        writeln!(
+            exchange,
+            "    {{\n        let t = {here};\n        {here} = {there};\n        {there} = t;\n    }}"
+        )
+        .expect("write");
+    }
+    with_storage(
+        layout,
+        fill(
+            ALIGN_IN_PLACE,
+            &[
+                ("COMMON", common(WORKGROUP_SIZE)),
+                (
+                    "LATTICE_BINDINGS",
+                    bindings(layout, "lattice", binding::FIELDS_LATTICE, "read_write"),
+                ),
+                ("EXCHANGE", exchange),
             ],
         ),
     )

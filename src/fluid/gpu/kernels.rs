@@ -2,20 +2,25 @@
 //! dispatch geometry they share. Holds no simulation state: the buffers they bind belong to
 //! `GpuFluid`, which builds the bind groups by binding number ([`bind`]).
 
-use super::buffers::PopulationLayout;
-use super::codegen::{self, OperatorKind, WORKGROUP_SIZE};
+use super::buffers::{PopulationLayout, Streaming};
+use super::codegen::{self, Arrangement, OperatorKind, WORKGROUP_SIZE};
 use crate::fluid::{Grid, Relaxation};
 
+/// The pipelines that touch populations come in pairs, indexed by the lattice the step starts
+/// from: with two lattices both entries are one pipeline (bound to lattice 0 and to lattice 1);
+/// in place they are the variants for an aligned and for a swapped lattice (`Arrangement::BOTH`).
 pub struct Kernels {
-    pub stream_collide: wgpu::ComputePipeline,
+    pub stream_collide: [wgpu::ComputePipeline; 2],
     /// Threads per workgroup of `stream_collide` (every other kernel has [`WORKGROUP_SIZE`]).
     pub stream_workgroup: u32,
-    pub bounce_back_links: wgpu::ComputePipeline,
-    pub reflect_moving_links: wgpu::ComputePipeline,
-    pub scatter_moving_links: wgpu::ComputePipeline,
-    pub update_moving_nodes: wgpu::ComputePipeline,
+    pub bounce_back_links: [wgpu::ComputePipeline; 2],
+    pub reflect_moving_links: [wgpu::ComputePipeline; 2],
+    pub scatter_moving_links: [wgpu::ComputePipeline; 2],
+    pub update_moving_nodes: [wgpu::ComputePipeline; 2],
     pub apply_node_flags: wgpu::ComputePipeline,
-    pub update_fields: wgpu::ComputePipeline,
+    pub update_fields: [wgpu::ComputePipeline; 2],
+    /// `align_in_place`, for an in-place lattice.
+    pub align_in_place: Option<wgpu::ComputePipeline>,
 }
 
 pub fn operator_kind(relaxation: &Relaxation) -> OperatorKind {
@@ -60,6 +65,21 @@ fn pipeline(
     })
 }
 
+/// `build(arrangement)` for the arrangements a lattice of `layout` takes: the aligned one twice
+/// with two lattices, both in place.
+fn per_arrangement<T: Clone>(
+    layout: &PopulationLayout,
+    mut build: impl FnMut(Arrangement) -> T,
+) -> [T; 2] {
+    match layout.streaming {
+        Streaming::TwoLattices => {
+            let one = build(Arrangement::Aligned);
+            [one.clone(), one]
+        }
+        Streaming::InPlace => Arrangement::BOTH.map(build),
+    }
+}
+
 impl Kernels {
     pub fn new(
         device: &wgpu::Device,
@@ -68,17 +88,30 @@ impl Kernels {
         relaxation: &Relaxation,
         stream_workgroup: u32,
     ) -> Self {
-        let links = module(
-            device,
-            "bounce_back_links",
-            codegen::bounce_back_links(layout),
-        );
-        let nodes = module(
-            device,
-            "update_moving_nodes",
-            codegen::update_moving_nodes(layout),
-        );
-        let fields = module(device, "update_fields", codegen::update_fields(layout));
+        let links = per_arrangement(layout, |a| {
+            module(
+                device,
+                "bounce_back_links",
+                codegen::bounce_back_links(layout, a),
+            )
+        });
+        let nodes = per_arrangement(layout, |a| {
+            module(
+                device,
+                "update_moving_nodes",
+                codegen::update_moving_nodes(layout, a),
+            )
+        });
+        let fields = per_arrangement(layout, |a| {
+            module(device, "update_fields", codegen::update_fields(layout, a))
+        });
+        let both = |modules: &[wgpu::ShaderModule; 2], name: &str| {
+            [0, 1].map(|k| pipeline(device, &modules[k], name, grid))
+        };
+        let align_in_place = (layout.streaming == Streaming::InPlace).then(|| {
+            let m = module(device, "align_in_place", codegen::align_in_place(layout));
+            pipeline(device, &m, "align_in_place", grid)
+        });
         Self {
             stream_collide: Self::stream_collide(
                 device,
@@ -89,18 +122,19 @@ impl Kernels {
                 stream_workgroup,
             ),
             stream_workgroup,
-            bounce_back_links: pipeline(device, &links, "bounce_back_links", grid),
-            reflect_moving_links: pipeline(device, &links, "reflect_moving_links", grid),
-            scatter_moving_links: pipeline(device, &links, "scatter_moving_links", grid),
-            update_moving_nodes: pipeline(device, &nodes, "update_moving_nodes", grid),
-            apply_node_flags: pipeline(device, &nodes, "apply_node_flags", grid),
-            update_fields: pipeline(device, &fields, "update_fields", grid),
+            bounce_back_links: both(&links, "bounce_back_links"),
+            reflect_moving_links: both(&links, "reflect_moving_links"),
+            scatter_moving_links: both(&links, "scatter_moving_links"),
+            update_moving_nodes: both(&nodes, "update_moving_nodes"),
+            apply_node_flags: pipeline(device, &nodes[0], "apply_node_flags", grid),
+            update_fields: both(&fields, "update_fields"),
+            align_in_place,
         }
     }
 }
 
 impl Kernels {
-    /// The stream-collide pipeline of an operator, with thermal noise when `thermal`, in
+    /// The stream-collide pipelines of an operator, with thermal noise when `thermal`, in
     /// workgroups of `workgroup` threads.
     pub fn stream_collide(
         device: &wgpu::Device,
@@ -109,13 +143,15 @@ impl Kernels {
         relaxation: &Relaxation,
         thermal: bool,
         workgroup: u32,
-    ) -> wgpu::ComputePipeline {
-        let stream = module(
-            device,
-            "stream_collide",
-            codegen::stream_collide(layout, operator_kind(relaxation), thermal, workgroup),
-        );
-        pipeline(device, &stream, "stream_collide", grid)
+    ) -> [wgpu::ComputePipeline; 2] {
+        per_arrangement(layout, |a| {
+            let stream = module(
+                device,
+                "stream_collide",
+                codegen::stream_collide(layout, operator_kind(relaxation), thermal, workgroup, a),
+            );
+            pipeline(device, &stream, "stream_collide", grid)
+        })
     }
 }
 

@@ -30,7 +30,7 @@ use super::{
     NodeChange, Relaxation,
 };
 use crate::lattice::Q;
-pub use buffers::{HALF_SCALE, Storage};
+pub use buffers::{HALF_SCALE, Storage, Streaming};
 use codegen::binding;
 use exchange::{Download, LinkExchange, MovingExchange};
 use kernels::{Kernels, bind, bind_in_order, dispatch_size, dispatch_size_of};
@@ -67,6 +67,8 @@ pub struct GpuFluid {
     /// equal to `solid`.
     solid_buffer: wgpu::Buffer,
     /// The ping-pong pair; `lattices[current]` holds the post-collision state of the last step.
+    /// In place both are the one lattice, and `current` says how it holds that state: 0 aligned,
+    /// 1 swapped (see [`Streaming::InPlace`]); a step flips it either way.
     lattices: [Vec<wgpu::Buffer>; 2],
     current: usize,
     kernels: Kernels,
@@ -74,6 +76,8 @@ pub struct GpuFluid {
     stream_groups: [wgpu::BindGroup; 2],
     /// `link_groups[k]` applies the links to lattice k.
     link_groups: [wgpu::BindGroup; 2],
+    /// The bind group of `align_in_place`, for an in-place lattice.
+    align_group: Option<wgpu::BindGroup>,
     links: LinkExchange,
     fields: Option<FieldBuffers>,
     download: Download,
@@ -106,19 +110,23 @@ fn push_stored(bytes: &mut Vec<u8>, storage: Storage, g: impl Iterator<Item = f6
     }
 }
 
-/// The stream-collide bind groups: `[k]` reads lattice k and writes lattice 1 - k.
+/// The stream-collide bind groups: `[k]` reads lattice k and writes lattice 1 - k (in place,
+/// `[k]` binds the one lattice to the variant for arrangement k).
 fn stream_groups(
     device: &wgpu::Device,
-    pipeline: &wgpu::ComputePipeline,
+    pipelines: &[wgpu::ComputePipeline; 2],
     params_buffer: &wgpu::Buffer,
     solid_buffer: &wgpu::Buffer,
     lattices: &[Vec<wgpu::Buffer>; 2],
+    streaming: Streaming,
 ) -> [wgpu::BindGroup; 2] {
     [0, 1].map(|k| {
         let mut b: Vec<&wgpu::Buffer> = vec![params_buffer, solid_buffer];
         b.extend(lattices[k].iter());
-        b.extend(lattices[1 - k].iter());
-        bind_in_order(device, "stream_collide", pipeline, &b)
+        if streaming == Streaming::TwoLattices {
+            b.extend(lattices[1 - k].iter());
+        }
+        bind_in_order(device, "stream_collide", &pipelines[k], &b)
     })
 }
 
@@ -154,11 +162,22 @@ impl GpuFluid {
         Self::with_storage(gpu, setup, Storage::F32)
     }
 
-    /// [`GpuFluid::with_device`] with the populations stored in `storage`.
+    /// [`GpuFluid::with_device`] with the populations stored in `storage`, in two lattices.
     pub fn with_storage(
         gpu: GpuDevice,
         setup: FluidSetup,
         storage: Storage,
+    ) -> Result<Self, FluidError> {
+        Self::with_layout(gpu, setup, storage, Streaming::TwoLattices)
+    }
+
+    /// [`GpuFluid::with_device`] with the populations stored in `storage`, in the lattices
+    /// `streaming` keeps.
+    pub fn with_layout(
+        gpu: GpuDevice,
+        setup: FluidSetup,
+        storage: Storage,
+        streaming: Streaming,
     ) -> Result<Self, FluidError> {
         if storage == Storage::F16 && !gpu.shader_f16 {
             return Err(FluidError::Gpu(format!(
@@ -176,8 +195,8 @@ impl GpuFluid {
                 want: n,
             });
         }
-        let layout =
-            PopulationLayout::plan_stored(&grid, &MemoryLimits::from(&gpu.limits), storage)?;
+        let limits = MemoryLimits::from(&gpu.limits);
+        let layout = PopulationLayout::plan_streamed(&grid, &limits, storage, streaming)?;
         let device = &gpu.device;
         // Allocation failures of a grid that passed the plan (device memory smaller than the
         // bindings allow) surface here, as OutOfMemory with the same figures.
@@ -195,14 +214,20 @@ impl GpuFluid {
                 })
                 .collect()
         };
-        let lattices = [lattice("lattice A"), lattice("lattice B")];
+        let lattices = match streaming {
+            Streaming::TwoLattices => [lattice("lattice A"), lattice("lattice B")],
+            Streaming::InPlace => {
+                let one = lattice("lattice");
+                [one.clone(), one]
+            }
+        };
         let oom = pollster::block_on(scope.pop());
         if oom.is_some() {
-            let needed = grid.population_bytes(storage.value_bytes() as usize);
+            let needed = streaming.copies() * (Q * n) as u64 * storage.value_bytes();
             return Err(FluidError::OutOfMemory {
                 cells: n,
                 needed,
-                available: MemoryLimits::from(&gpu.limits).population_capacity(),
+                available: limits.population_capacity(streaming),
             });
         }
         let params = FluidParams::new(&grid, &setup.relaxation, setup.rho0, setup.body_force, 0);
@@ -236,7 +261,13 @@ impl GpuFluid {
             &params_buffer,
             &solid_buffer,
             &lattices,
+            streaming,
         );
+        let align_group = kernels.align_in_place.as_ref().map(|p| {
+            let mut b: Vec<&wgpu::Buffer> = vec![&params_buffer];
+            b.extend(lattices[0].iter());
+            bind_in_order(device, "align_in_place", p, &b)
+        });
         let links = LinkExchange::new(device, 1);
         let link_groups = Self::link_groups(
             device,
@@ -264,6 +295,7 @@ impl GpuFluid {
             kernels,
             stream_groups,
             link_groups,
+            align_group,
             links,
             fields: None,
             download: Download::default(),
@@ -306,7 +338,12 @@ impl GpuFluid {
                 (binding::LINK_SOLID, solid),
             ];
             b.extend(Self::lattice_entries(&lattices[k], binding::LINK_LATTICE));
-            bind(device, "bounce_back_links", &kernels.bounce_back_links, &b)
+            bind(
+                device,
+                "bounce_back_links",
+                &kernels.bounce_back_links[k],
+                &b,
+            )
         })
     }
 
@@ -328,7 +365,12 @@ impl GpuFluid {
                 &self.lattices[l],
                 binding::LINK_LATTICE,
             ));
-            bind(device, "reflect_moving_links", &k.reflect_moving_links, &b)
+            bind(
+                device,
+                "reflect_moving_links",
+                &k.reflect_moving_links[l],
+                &b,
+            )
         });
         let scatter = [0, 1].map(|l| {
             let mut b = vec![
@@ -341,7 +383,12 @@ impl GpuFluid {
                 &self.lattices[l],
                 binding::LINK_LATTICE,
             ));
-            bind(device, "scatter_moving_links", &k.scatter_moving_links, &b)
+            bind(
+                device,
+                "scatter_moving_links",
+                &k.scatter_moving_links[l],
+                &b,
+            )
         });
         let nodes = [0, 1].map(|l| {
             let mut b = vec![
@@ -355,7 +402,7 @@ impl GpuFluid {
                 &self.lattices[l],
                 binding::NODES_LATTICE,
             ));
-            bind(device, "update_moving_nodes", &k.update_moving_nodes, &b)
+            bind(device, "update_moving_nodes", &k.update_moving_nodes[l], &b)
         });
         let flags = bind(
             device,
@@ -384,7 +431,7 @@ impl GpuFluid {
         }
         let max = self.gpu.limits.max_compute_workgroups_per_dimension;
         let (x, y) = dispatch_size(changes, max);
-        pass.set_pipeline(&self.kernels.update_moving_nodes);
+        pass.set_pipeline(&self.kernels.update_moving_nodes[current]);
         pass.set_bind_group(0, &m.nodes[current], &[]);
         pass.dispatch_workgroups(x, y, 1);
         pass.set_pipeline(&self.kernels.apply_node_flags);
@@ -410,10 +457,10 @@ impl GpuFluid {
         let links = m.exchange.link_count as u32;
         if links > 0 {
             let (x, y) = dispatch_size(links, max);
-            pass.set_pipeline(&self.kernels.reflect_moving_links);
+            pass.set_pipeline(&self.kernels.reflect_moving_links[current]);
             pass.set_bind_group(0, &m.reflect[current], &[]);
             pass.dispatch_workgroups(x, y, 1);
-            pass.set_pipeline(&self.kernels.scatter_moving_links);
+            pass.set_pipeline(&self.kernels.scatter_moving_links[current]);
             pass.set_bind_group(0, &m.scatter[current], &[]);
             pass.dispatch_workgroups(x, y, 1);
         }
@@ -565,6 +612,7 @@ impl GpuFluid {
             &self.params_buffer,
             &self.solid_buffer,
             &self.lattices,
+            self.layout.streaming,
         );
     }
 
@@ -586,14 +634,14 @@ impl GpuFluid {
                     return;
                 }
                 let (x, y) = dispatch_size(self.links.count() as u32, max);
-                pass.set_pipeline(&self.kernels.bounce_back_links);
+                pass.set_pipeline(&self.kernels.bounce_back_links[current]);
                 pass.set_bind_group(0, &self.link_groups[current], &[]);
                 pass.dispatch_workgroups(x, y, 1);
             }
             Kernel::StreamCollide => {
                 let (x, y) =
                     dispatch_size_of(self.layout.cells, max, self.kernels.stream_workgroup);
-                pass.set_pipeline(&self.kernels.stream_collide);
+                pass.set_pipeline(&self.kernels.stream_collide[current]);
                 pass.set_bind_group(0, &self.stream_groups[current], &[]);
                 pass.dispatch_workgroups(x, y, 1);
             }
@@ -695,7 +743,7 @@ impl GpuFluid {
                 let mut b: Vec<&wgpu::Buffer> = vec![&self.params_buffer];
                 b.extend(self.lattices[k].iter());
                 b.extend(arrays.iter());
-                bind_in_order(device, "update_fields", &self.kernels.update_fields, &b)
+                bind_in_order(device, "update_fields", &self.kernels.update_fields[k], &b)
             });
             self.fields = Some(FieldBuffers { arrays, groups });
         }
@@ -716,7 +764,7 @@ fn record_update_fields(
 ) {
     let mut pass = enc.begin_compute_pass(&Default::default());
     let (x, y) = dispatch_size(cells, max_per_dimension);
-    pass.set_pipeline(&kernels.update_fields);
+    pass.set_pipeline(&kernels.update_fields[current]);
     pass.set_bind_group(0, &fb.groups[current], &[]);
     pass.dispatch_workgroups(x, y, 1);
 }
@@ -731,7 +779,11 @@ impl FluidSolver for GpuFluid {
             Storage::F32 => "f32",
             Storage::F16 => "16-bit storage, f32 arithmetic",
         };
-        format!("gpu ({kept}, {})", self.gpu.adapter())
+        let lattices = match self.layout.streaming {
+            Streaming::TwoLattices => "",
+            Streaming::InPlace => ", one lattice streamed in place",
+        };
+        format!("gpu ({kept}{lattices}, {})", self.gpu.adapter())
     }
 
     fn precision(&self) -> &'static str {
@@ -963,6 +1015,7 @@ impl FluidSolver for GpuFluid {
         &mut self,
         visit: &mut dyn FnMut(usize, DirectionValues<'_>) -> ControlFlow<()>,
     ) -> Result<(), FluidError> {
+        self.align()?;
         let n = self.layout.cells as usize;
         let storage = self.layout.storage;
         let value = storage.value_bytes();
@@ -1091,6 +1144,7 @@ impl GpuFluid {
         &mut self,
         put: &mut dyn FnMut(usize, &mut Vec<u8>) -> ControlFlow<()>,
     ) -> Result<(), FluidError> {
+        self.align()?;
         let n = self.layout.cells as usize;
         let storage = self.layout.storage;
         let value = storage.value_bytes() as usize;
@@ -1113,6 +1167,34 @@ impl GpuFluid {
             }
         }
         Ok(())
+    }
+
+    /// Brings a swapped in-place lattice back to aligned (`align_in_place`), so that direction i
+    /// of cell c is at (c, i) for the host's transfers, as with two lattices. One pass over the
+    /// lattice, at read-backs and uploads only; the next step starts from aligned.
+    fn align(&mut self) -> Result<(), FluidError> {
+        if self.layout.streaming == Streaming::TwoLattices || self.current == 0 {
+            return Ok(());
+        }
+        let (Some(pipeline), Some(group)) = (&self.kernels.align_in_place, &self.align_group)
+        else {
+            unreachable!("an in-place lattice has its align kernel");
+        };
+        let max = self.gpu.limits.max_compute_workgroups_per_dimension;
+        let mut enc = self.gpu.device.create_command_encoder(&Default::default());
+        {
+            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("align in place"),
+                timestamp_writes: None,
+            });
+            let (x, y) = dispatch_size(self.layout.cells, max);
+            pass.set_pipeline(pipeline);
+            pass.set_bind_group(0, group, &[]);
+            pass.dispatch_workgroups(x, y, 1);
+        }
+        self.gpu.queue.submit([enc.finish()]);
+        self.current = 0;
+        self.gpu.check()
     }
 
     /// Writes `bytes` into buffer `b` of the current lattice from byte `offset` on (both whole
