@@ -61,8 +61,9 @@ pub fn check_grid(backend: BenchBackend, size: [usize; 3]) -> Result<(), BenchEr
             size,
             reason: format!("at most {} cells (cell indices are 32-bit)", u32::MAX),
         })?;
-    // Two lattices of 19 values, the solid mask, and the f64 fields a backend keeps.
-    let needed = cells.saturating_mul(2 * Q as u64 * backend.value_bytes() as u64 + 1 + 32);
+    // The lattices of 19 values, the solid mask, and the f64 fields a backend keeps.
+    let copies = backend.streaming().copies();
+    let needed = cells.saturating_mul(copies * Q as u64 * backend.value_bytes() as u64 + 1 + 32);
     if let Some(avail) = crate::scene::limits::available_memory()
         && needed > avail
     {
@@ -84,6 +85,10 @@ pub enum BenchBackend {
     Gpu,
     /// The wgpu backend with the populations stored in 16 bits (collided in f32).
     GpuF16,
+    /// The wgpu backend (f32) with one lattice streamed in place.
+    GpuInPlace,
+    /// 16-bit storage in one lattice streamed in place.
+    GpuF16InPlace,
 }
 
 impl std::str::FromStr for BenchBackend {
@@ -94,50 +99,72 @@ impl std::str::FromStr for BenchBackend {
             BenchBackend::CpuF64,
             BenchBackend::Gpu,
             BenchBackend::GpuF16,
+            BenchBackend::GpuInPlace,
+            BenchBackend::GpuF16InPlace,
         ]
         .into_iter()
         .find(|b| b.label() == s)
-        .ok_or_else(|| format!("--backend {s}: allowed are cpu-f32, cpu-f64, gpu, gpu-f16"))
+        .ok_or_else(|| {
+            format!(
+                "--backend {s}: allowed are cpu-f32, cpu-f64, gpu, gpu-f16, gpu-in-place, \
+                 gpu-f16-in-place"
+            )
+        })
     }
 }
 
 impl BenchBackend {
-    /// The name `--backend` takes: cpu-f32, cpu-f64, gpu or gpu-f16.
+    /// The name `--backend` takes: cpu-f32, cpu-f64, gpu, gpu-f16, gpu-in-place or
+    /// gpu-f16-in-place.
     pub fn label(&self) -> &'static str {
         match self {
             BenchBackend::CpuF32 => "cpu-f32",
             BenchBackend::CpuF64 => "cpu-f64",
             BenchBackend::Gpu => "gpu",
             BenchBackend::GpuF16 => "gpu-f16",
+            BenchBackend::GpuInPlace => "gpu-in-place",
+            BenchBackend::GpuF16InPlace => "gpu-f16-in-place",
         }
     }
 
+    /// The backend column of a row: cpu, gpu, or gpu-in-place for one lattice streamed in place.
     pub fn name(&self) -> &'static str {
         match self {
             BenchBackend::CpuF32 | BenchBackend::CpuF64 => "cpu",
             BenchBackend::Gpu | BenchBackend::GpuF16 => "gpu",
+            BenchBackend::GpuInPlace | BenchBackend::GpuF16InPlace => "gpu-in-place",
         }
     }
 
     /// Whether it runs on the GPU adapter.
     pub fn is_gpu(&self) -> bool {
-        matches!(self, BenchBackend::Gpu | BenchBackend::GpuF16)
+        !matches!(self, BenchBackend::CpuF32 | BenchBackend::CpuF64)
     }
 
     pub fn precision(&self) -> &'static str {
         match self {
-            BenchBackend::CpuF32 | BenchBackend::Gpu => "f32",
+            BenchBackend::CpuF32 | BenchBackend::Gpu | BenchBackend::GpuInPlace => "f32",
             BenchBackend::CpuF64 => "f64",
-            BenchBackend::GpuF16 => "f16",
+            BenchBackend::GpuF16 | BenchBackend::GpuF16InPlace => "f16",
         }
     }
 
     /// Bytes of one stored population value.
     pub fn value_bytes(&self) -> usize {
         match self {
-            BenchBackend::CpuF32 | BenchBackend::Gpu => 4,
+            BenchBackend::CpuF32 | BenchBackend::Gpu | BenchBackend::GpuInPlace => 4,
             BenchBackend::CpuF64 => 8,
-            BenchBackend::GpuF16 => 2,
+            BenchBackend::GpuF16 | BenchBackend::GpuF16InPlace => 2,
+        }
+    }
+
+    /// How the GPU backend moves the populations (two lattices on the CPU).
+    pub fn streaming(&self) -> crate::fluid::gpu::Streaming {
+        match self {
+            BenchBackend::GpuInPlace | BenchBackend::GpuF16InPlace => {
+                crate::fluid::gpu::Streaming::InPlace
+            }
+            _ => crate::fluid::gpu::Streaming::TwoLattices,
         }
     }
 }
@@ -203,8 +230,7 @@ pub struct BenchRow {
 }
 
 impl BenchRow {
-    pub const HEADER: &'static str =
-        "backend precision  grid          collision     steps  seconds    MLUPS   GB/s  device";
+    pub const HEADER: &'static str = "backend      precision  grid          collision     steps  seconds    MLUPS   GB/s  device";
 }
 
 impl std::fmt::Display for BenchRow {
@@ -212,7 +238,7 @@ impl std::fmt::Display for BenchRow {
         let [x, y, z] = self.size;
         write!(
             f,
-            "{:<7} {:<9}  {:<12}  {:<10} {:>8} {:>8.2} {:>8.2} {:>6.2}  {}",
+            "{:<12} {:<9}  {:<12}  {:<10} {:>8} {:>8.2} {:>8.2} {:>6.2}  {}",
             self.backend,
             self.precision,
             format!("{x}x{y}x{z}"),
@@ -266,11 +292,19 @@ impl Runner {
             BenchBackend::Gpu => {
                 Runner::Gpu(Box::new(GpuFluid::with_device(GpuDevice::open()?, setup)?))
             }
-            BenchBackend::GpuF16 => Runner::Gpu(Box::new(GpuFluid::with_storage(
-                GpuDevice::open()?,
-                setup,
-                crate::fluid::gpu::Storage::F16,
-            )?)),
+            BenchBackend::GpuF16 | BenchBackend::GpuInPlace | BenchBackend::GpuF16InPlace => {
+                let storage = if backend.value_bytes() == 2 {
+                    crate::fluid::gpu::Storage::F16
+                } else {
+                    crate::fluid::gpu::Storage::F32
+                };
+                Runner::Gpu(Box::new(GpuFluid::with_layout(
+                    GpuDevice::open()?,
+                    setup,
+                    storage,
+                    backend.streaming(),
+                )?))
+            }
         })
     }
 
@@ -527,11 +561,17 @@ pub fn measure_scene(
             plan.precision = Some(Precision::F32);
             BackendChoice::Gpu
         }
-        BenchBackend::GpuF16 => {
-            plan.precision = Some(Precision::F16);
+        BenchBackend::GpuF16 | BenchBackend::GpuInPlace | BenchBackend::GpuF16InPlace => {
+            plan.precision = Some(if backend.value_bytes() == 2 {
+                Precision::F16
+            } else {
+                Precision::F32
+            });
             BackendChoice::Gpu
         }
     };
+    // The backend's word decides the streaming, as it decides the precision.
+    plan.streaming = backend.streaming();
     let collision = plan.collision;
     // The scene was checked for memory on its own backend.
     plan.check_memory_on(choice, &scene)
@@ -541,15 +581,22 @@ pub fn measure_scene(
     for _ in 0..warmup {
         sim.step().map_err(|e| err(e.to_string()))?;
     }
-    // The guard's read-back ends the queue on the GPU: the timed steps start from an idle device.
-    sim.guard().map_err(|e| err(e.to_string()))?;
+    // Waiting for the queue brackets the timed steps on the GPU: they start from an idle device
+    // and end when it is done. The guard, which reads the fields back whole (seconds a step on a
+    // software adapter for a large array), checks the run after the timing.
+    let wait = |sim: &mut crate::sim::Simulation| match sim.fluid_mut().gpu_mut() {
+        Some(gpu) => gpu.finish(),
+        None => Ok(()),
+    };
+    wait(&mut sim)?;
     let before = sim.stage_times();
     let start = Instant::now();
     for _ in 0..steps {
         sim.step().map_err(|e| err(e.to_string()))?;
     }
-    sim.guard().map_err(|e| err(e.to_string()))?;
+    wait(&mut sim)?;
     let seconds = start.elapsed().as_secs_f64();
+    sim.guard().map_err(|e| err(e.to_string()))?;
     let stages = sim.stage_times().since(&before);
     let device = sim.device();
     drop(sim);
