@@ -245,3 +245,46 @@ fn a_16_bit_coupled_run_in_place_gives_the_two_lattice_run_bit_for_bit() {
     );
     assert_changes(changes);
 }
+
+/// Populations written into a swapped lattice (as a checkpoint's load or an initial flow writes
+/// them) land where a two-lattice run holds them: the lattice is aligned first, then written,
+/// and the next step starts from aligned after an odd step count. Both runs take the two-lattice
+/// run's populations after 7 steps and go on for 6; the fluid must agree bit for bit.
+#[test]
+fn populations_written_into_a_swapped_lattice_continue_the_two_lattice_run_bit_for_bit() {
+    let test =
+        "populations_written_into_a_swapped_lattice_continue_the_two_lattice_run_bit_for_bit";
+    if gpu_support::gpu_or_skip(test).is_none() {
+        return;
+    }
+    let plan = plan_of(SPHERE, None);
+    let open = |streaming: Streaming| {
+        let mut plan = plan.clone();
+        plan.streaming = streaming;
+        let fluid = open_backend(&plan, BackendChoice::Gpu).expect("the GPU backend opens");
+        Simulation::new(plan, fluid).expect("builds")
+    };
+    let (mut two, mut one) = (open(Streaming::TwoLattices), open(Streaming::InPlace));
+    for _ in 0..7 {
+        two.step().expect("stable");
+        one.step().expect("stable");
+    }
+    let g = two.fluid_mut().populations().expect("read back");
+    // Perturbed, so that the write is seen: one lattice left as it was would not match.
+    let g: Vec<f64> = g
+        .iter()
+        .enumerate()
+        .map(|(k, v)| v + 1e-6 * ((k % 7) as f64 - 3.0))
+        .collect();
+    two.fluid_mut().set_populations(&g).expect("written");
+    one.fluid_mut().set_populations(&g).expect("written");
+    for _ in 0..6 {
+        two.step().expect("stable");
+        one.step().expect("stable");
+    }
+    assert_same(
+        "6 steps after the write",
+        &state(&mut two),
+        &state(&mut one),
+    );
+}
