@@ -327,6 +327,33 @@ fn load(scene: &Option<PathBuf>) -> Result<SceneSource> {
     })
 }
 
+/// What a GPU run keeps on the device, for `check`: the population lattices at their stored
+/// precision (the adapter's own limits are checked when the run opens it). `None` for a run that
+/// may be on the CPU.
+fn device_line(plan: &ciliasim::scene::Plan) -> Option<String> {
+    use ciliasim::fluid::gpu::Streaming;
+    use ciliasim::scene::plan::{BackendChoice, Precision};
+    if plan.backend != BackendChoice::Gpu && !plan.gpu_only() {
+        return None;
+    }
+    let cells = plan.layout.grid.cells() as u64;
+    let (value, kind) = match plan.precision {
+        Some(Precision::F16) => (2, "16-bit"),
+        _ => (4, "f32"),
+    };
+    let copies = plan.streaming.copies();
+    let lattices = match plan.streaming {
+        Streaming::TwoLattices => "two lattices",
+        Streaming::InPlace => "one lattice streamed in place",
+    };
+    let bytes = copies * ciliasim::lattice::Q as u64 * cells * value;
+    Some(format!(
+        "populations {} MiB ({lattices} of {kind} values, {cells} cells); the adapter's \
+         limits are checked when the run opens it",
+        bytes >> 20
+    ))
+}
+
 fn check(scene: Option<PathBuf>) -> Result<()> {
     let src = load(&scene)?;
     let plan = Plan::from_scene(&src)?;
@@ -424,6 +451,9 @@ fn check(scene: Option<PathBuf>) -> Result<()> {
         m.links >> 20,
         m.bodies >> 20
     );
+    if let Some(line) = device_line(&plan) {
+        println!("device     {line}");
+    }
     println!("output     {}", plan.output_file.display());
     for w in &plan.warnings {
         println!("warning    {w}");

@@ -272,3 +272,57 @@ fn check_prints_the_stages_of_a_fluid_only_scene() {
         "{text}"
     );
 }
+
+/// `ciliasim check` of a GPU scene prints what the device keeps: the 16 x 16 array (480 x 102 x
+/// 480 cells) in one lattice of 16-bit values holds 19 x 2 bytes a cell, 851 MiB, and in two
+/// lattices of f32 four times that.
+#[test]
+fn check_prints_the_device_memory_of_a_gpu_scene() {
+    let scene = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/configs/large_array_sp5.toml"
+    ))
+    .expect("the shipped scene");
+    let dir = std::env::temp_dir().join(format!("ciliasim-check-device-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let device_line = |text: &str, name: &str| {
+        let path = dir.join(name);
+        std::fs::write(&path, text).expect("scene written");
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_ciliasim"))
+            .arg("check")
+            .arg(&path)
+            .output()
+            .expect("the binary runs");
+        let stdout = String::from_utf8_lossy(&out.stdout).to_string();
+        assert!(out.status.success(), "{stdout}");
+        stdout
+            .lines()
+            .find(|l| l.starts_with("device "))
+            .map(str::to_string)
+    };
+    let cells: u64 = 480 * 102 * 480;
+    let gpu = scene.replace("[run]", "[run]\nbackend = \"gpu\"");
+    let two = device_line(&gpu, "two.toml").expect("a GPU scene has a device line");
+    assert!(
+        two.contains(&format!("{} MiB", (2 * 19 * cells * 4) >> 20))
+            && two.contains("two lattices"),
+        "{two}"
+    );
+    let one = gpu.replace(
+        "precision = \"f32\"",
+        "precision = \"f16\"\nstreaming = \"in-place\"",
+    );
+    let one = device_line(&one, "one.toml").expect("a GPU scene has a device line");
+    assert!(
+        one.contains(&format!("{} MiB", (19 * cells * 2) >> 20)) && one.contains("in place"),
+        "{one}"
+    );
+    assert_eq!((19 * cells * 2) >> 20, 851);
+    let cpu = scene.replace("[run]", "[run]\nbackend = \"cpu\"");
+    assert_eq!(
+        device_line(&cpu, "cpu.toml"),
+        None,
+        "a CPU run has no device line"
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
