@@ -1,17 +1,23 @@
-// The stability guard on the device: one partial result per workgroup of 256 cells from the field
-// arrays `update_fields` wrote, so that a check reads back a few numbers per 256 cells instead of
-// the whole field. Per workgroup: the sums of the density deviation and of the momentum rho u over
-// its fluid cells, the largest speed and its cell, the smallest density and its cell, and the first
-// cell whose density or velocity is not finite. Solid cells (walls, bodies) are left out. GPU twin
-// of the default `FluidSolver::guard_stats`, which computes the same from the fields on the host.
+// The stability guard on the device: one partial result per workgroup of 4096 cells from the field
+// arrays `update_fields` wrote, so that a check reads back a few numbers per 4096 cells instead of
+// the whole field. Each of the 256 threads first folds 16 cells a workgroup's width apart (the
+// threads of a workgroup read neighbouring cells at each turn), then the workgroup folds the
+// threads' results in a tree: 8 barriers for 4096 cells, where one cell a thread took 8 for 256.
+// Per workgroup: the sums of the density deviation and of the momentum rho u over its fluid cells,
+// the largest speed and its cell, the smallest density and its cell, and the first cell whose
+// density or velocity is not finite. Solid cells (walls, bodies) are left out. GPU twin of the
+// default `FluidSolver::guard_stats`, which computes the same from the fields on the host.
 // Finiteness is tested on the bits (an exponent of all ones), which no compiler may fold away.
 
 struct GuardParams {
     cells: u32,
-    row: u32,
     rho0: f32,
-    pad: u32,
+    pad0: u32,
+    pad1: u32,
 }
+
+// Cells each thread folds; keep in sync with `CELLS_PER_THREAD` in src/fluid/gpu/guard.rs.
+const CELLS_PER_THREAD: u32 = 16u;
 
 struct Partial {
     sum_drho: f32,
@@ -67,14 +73,8 @@ fn merge(a: Partial, b: Partial) -> Partial {
     return m;
 }
 
-@compute @workgroup_size(256)
-fn guard_reduce(
-    @builtin(global_invocation_id) gid: vec3<u32>,
-    @builtin(local_invocation_index) lid: u32,
-    @builtin(workgroup_id) wid: vec3<u32>,
-    @builtin(num_workgroups) groups: vec3<u32>,
-) {
-    let cell = gid.x + gid.y * gp.row;
+// The partial of one cell (`neutral()` for a solid one or one past the lattice).
+fn cell_partial(cell: u32) -> Partial {
     var p = neutral();
     if cell < gp.cells && solid[cell] == 0u {
         let drho = density_deviation[cell];
@@ -94,6 +94,21 @@ fn guard_reduce(
         }
         p.fluid = 1u;
     }
+    return p;
+}
+
+@compute @workgroup_size(256)
+fn guard_reduce(
+    @builtin(local_invocation_index) lid: u32,
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(num_workgroups) groups: vec3<u32>,
+) {
+    let wg = wid.x + wid.y * groups.x;
+    let first = wg * (256u * CELLS_PER_THREAD) + lid;
+    var p = neutral();
+    for (var k = 0u; k < CELLS_PER_THREAD; k = k + 1u) {
+        p = merge(p, cell_partial(first + k * 256u));
+    }
     scratch[lid] = p;
     workgroupBarrier();
     for (var half = 128u; half > 0u; half = half / 2u) {
@@ -103,6 +118,6 @@ fn guard_reduce(
         workgroupBarrier();
     }
     if lid == 0u {
-        partials[wid.x + wid.y * groups.x] = scratch[0];
+        partials[wg] = scratch[0];
     }
 }

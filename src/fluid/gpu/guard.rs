@@ -1,14 +1,19 @@
 //! The stability guard's reduction on the device (`shaders/guard_reduce.wgsl`): the fields are
 //! computed into their device arrays as for a read-back, reduced to one partial per workgroup of
-//! 256 cells, and only the partials (48 bytes per 256 cells) are read back and merged here.
+//! 4096 cells (256 threads of 16 cells), and only the partials (48 bytes per 4096 cells) are read
+//! back and merged here. One cell a thread, the reduction took five stream-collide steps of a
+//! 160^3 lattice on lavapipe, whose barriers are costly.
 
 use super::GpuDevice;
 use super::exchange::Download;
 use crate::fluid::{FluidError, GuardStats};
 use bytemuck::{Pod, Zeroable};
 
-/// Cells per workgroup of the reduction (the shader's `@workgroup_size`).
+/// Threads per workgroup of the reduction (the shader's `@workgroup_size`).
 pub const GUARD_WORKGROUP: u32 = 256;
+
+/// Cells each thread folds before the workgroup's tree (the shader's `CELLS_PER_THREAD`).
+pub const CELLS_PER_THREAD: u32 = 16;
 
 /// Bytes of one workgroup's partial (the shader's `Partial`).
 const PARTIAL_BYTES: u64 = 48;
@@ -17,9 +22,8 @@ const PARTIAL_BYTES: u64 = 48;
 #[derive(Clone, Copy, Pod, Zeroable)]
 struct GuardParams {
     cells: u32,
-    row: u32,
     rho0: f32,
-    pad: u32,
+    pad: [u32; 2],
 }
 
 /// The reduction pipeline and its buffers for one lattice.
@@ -48,14 +52,13 @@ impl GuardReduction {
             compilation_options: Default::default(),
             cache: None,
         });
-        let total = cells.div_ceil(GUARD_WORKGROUP).max(1);
+        let total = cells.div_ceil(GUARD_WORKGROUP * CELLS_PER_THREAD).max(1);
         let x = total.min(gpu.limits.max_compute_workgroups_per_dimension);
         let groups = (x, total.div_ceil(x));
         let params = GuardParams {
             cells,
-            row: x * GUARD_WORKGROUP,
             rho0: rho0 as f32,
-            pad: 0,
+            pad: [0; 2],
         };
         let params = {
             use wgpu::util::DeviceExt;
