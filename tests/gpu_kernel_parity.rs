@@ -151,7 +151,16 @@ fn bounce_back_links_matches_its_cpu_twin_with_random_q_and_wall_velocities() {
     let mut want = g.clone();
     let mut forces = vec![[0.0f32; 4]; links.len()];
     let checked = check_fixed_links(&grid, &solid, &links).expect("links are valid");
-    bounce_back_links::bounce_back_links(&grid, &checked, &solid, &mut want, &mut forces, RHO0);
+    let aligned = ciliasim::fluid::cpu::in_place::Slots::new(grid, false);
+    bounce_back_links::bounce_back_links(
+        &grid,
+        &checked,
+        &solid,
+        &mut want,
+        &aligned,
+        &mut forces,
+        RHO0,
+    );
     assert_close(
         "bounce_back_links populations",
         &want,

@@ -634,11 +634,11 @@ fn sixteen_bit_storage_on_the_cpu_backend_is_refused() {
         .unwrap_or_else(|e| panic!("f16 on the GPU backend should plan: {e}"));
 }
 
-/// `fluid.streaming` takes two words. Another is refused naming the key and both; "in-place" on
-/// the CPU backend is refused naming the GPU, and on the GPU or `auto` it plans, `auto` planning
-/// the host memory of a GPU run (in-place streaming runs on the GPU whatever `auto` finds).
+/// `fluid.streaming` takes two words. Another is refused naming the key and both; "in-place"
+/// plans on every backend, and on the CPU its memory estimate holds one lattice of populations
+/// (19 values a cell at the scene's f64) instead of two.
 #[test]
-fn in_place_streaming_takes_its_two_words_and_is_refused_on_the_cpu_backend() {
+fn in_place_streaming_takes_its_two_words_and_plans_one_lattice() {
     let with = |value: &str| {
         BASE.replacen(
             "collision = \"ladd\"",
@@ -658,19 +658,22 @@ fn in_place_streaming_takes_its_two_words_and_is_refused_on_the_cpu_backend() {
     }
     let m = plan(&with("1")).expect_err("a number is not a word");
     assert!(m.contains("streaming"), "{m}");
-    let in_place = with("\"in-place\"");
-    let m = plan(&in_place.replacen("[run]", "[run]\nbackend = \"cpu\"", 1))
-        .expect_err("in place on the CPU backend");
-    assert!(
-        m.contains("`fluid.streaming`") && m.contains("GPU") && m.contains("two-lattices"),
-        "{m}"
-    );
+    let cpu = |value: &str| {
+        plan(&with(value).replacen("[run]", "[run]\nbackend = \"cpu\"", 1))
+            .unwrap_or_else(|e| panic!("{value} on the CPU should plan: {e}"))
+    };
+    let (one, two) = (cpu("\"in-place\""), cpu("\"two-lattices\""));
+    assert_eq!(one.streaming, ciliasim::fluid::gpu::Streaming::InPlace);
+    assert_eq!(two.streaming, ciliasim::fluid::gpu::Streaming::TwoLattices);
+    let cells = one.layout.grid.cells() as u64;
+    assert_eq!(two.memory.fluid - one.memory.fluid, cells * 19 * 8);
     for backend in ["gpu", "auto"] {
-        let p = plan(&in_place.replacen("[run]", &format!("[run]\nbackend = \"{backend}\""), 1))
-            .unwrap_or_else(|e| panic!("in place on {backend} should plan: {e}"));
+        let p = plan(&with("\"in-place\"").replacen(
+            "[run]",
+            &format!("[run]\nbackend = \"{backend}\""),
+            1,
+        ))
+        .unwrap_or_else(|e| panic!("in place on {backend} should plan: {e}"));
         assert_eq!(p.streaming, ciliasim::fluid::gpu::Streaming::InPlace);
-        assert!(p.gpu_only(), "{backend}");
     }
-    let p = plan(&with("\"two-lattices\"")).expect("two lattices plan anywhere");
-    assert_eq!(p.streaming, ciliasim::fluid::gpu::Streaming::TwoLattices);
 }

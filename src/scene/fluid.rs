@@ -219,8 +219,7 @@ pub(super) fn plan_fluid(
             return Err(check.invalid(
                 "fluid.streaming",
                 format!("\"{other}\""),
-                "\"two-lattices\" or \"in-place\" (one lattice overwritten in place, GPU backend \
-                 only)",
+                "\"two-lattices\" or \"in-place\" (one lattice overwritten in place)",
             ));
         }
     };

@@ -225,12 +225,17 @@ impl MemoryEstimate {
     /// The fluid of `cells` lattice cells stored at `value_bytes` per population, with its fields
     /// on the host when the run `reads_fields`.
     pub fn fluid(cells: u64, value_bytes: u64, reads_fields: bool) -> Self {
+        Self::fluid_in(cells, value_bytes, 2, reads_fields)
+    }
+
+    /// [`MemoryEstimate::fluid`] with `lattices` population lattices (1 streamed in place).
+    pub fn fluid_in(cells: u64, value_bytes: u64, lattices: u64, reads_fields: bool) -> Self {
         let fields = if reads_fields {
             FIELD_BYTES_PER_CELL
         } else {
             0
         };
-        let per_cell = 2 * Q as u64 * value_bytes + MASK_BYTES_PER_CELL + fields;
+        let per_cell = lattices * Q as u64 * value_bytes + MASK_BYTES_PER_CELL + fields;
         Self {
             fluid: cells.saturating_mul(per_cell),
             // A checkpoint is written from the lattice in place; resuming reads one direction

@@ -166,8 +166,8 @@ pub struct FluidConfig {
     /// "f32" or "f64" (default "f64" on the CPU backend; the GPU backend computes in f32 and refuses f64).
     #[serde(default)]
     pub precision: Option<String>,
-    /// "two-lattices" (default) or "in-place": the GPU keeps one population lattice, which each
-    /// step overwrites in place (the AA pattern), half the device memory for the same values.
+    /// "two-lattices" (default) or "in-place": one population lattice, which each step overwrites
+    /// in place (the AA pattern), half the memory for the same values.
     #[serde(default)]
     pub streaming: Option<String>,
     /// Uniform body force density (default zero), lattice units.

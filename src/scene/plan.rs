@@ -75,7 +75,7 @@ pub struct Plan {
     pub collision: Collision,
     /// `None` when the scene leaves it to the backend (f64 on the CPU, f32 on the GPU).
     pub precision: Option<Precision>,
-    /// Two population lattices, or one streamed in place (GPU backend only).
+    /// Two population lattices, or one streamed in place.
     pub streaming: Streaming,
     pub rho0: f64,
     pub body_force: [f64; 3],
@@ -152,16 +152,19 @@ fn host_lattice(
     cells: u64,
     backend: BackendChoice,
     precision: Option<Precision>,
-    gpu_only: bool,
+    streaming: Streaming,
     reads_fields: bool,
 ) -> MemoryEstimate {
     match backend {
         BackendChoice::Gpu => MemoryEstimate::gpu_host(cells, reads_fields),
-        // 16-bit storage and in-place streaming run on the GPU whatever `auto` finds.
-        BackendChoice::Auto if gpu_only => MemoryEstimate::gpu_host(cells, reads_fields),
-        BackendChoice::Cpu | BackendChoice::Auto => MemoryEstimate::fluid(
+        // 16-bit storage runs on the GPU whatever `auto` finds.
+        BackendChoice::Auto if precision == Some(Precision::F16) => {
+            MemoryEstimate::gpu_host(cells, reads_fields)
+        }
+        BackendChoice::Cpu | BackendChoice::Auto => MemoryEstimate::fluid_in(
             cells,
             precision.unwrap_or(Precision::F64).bytes() as u64,
+            streaming.copies(),
             reads_fields,
         ),
     }
@@ -178,10 +181,10 @@ fn scene_reads_fields(scene: &super::Scene) -> bool {
 }
 
 impl Plan {
-    /// Whether the scene asks for what only the GPU backend does (16-bit storage, in-place
-    /// streaming), so that `auto` means the GPU.
+    /// Whether the scene asks for what only the GPU backend does (16-bit storage), so that
+    /// `auto` means the GPU.
     pub fn gpu_only(&self) -> bool {
-        self.precision == Some(Precision::F16) || self.streaming == Streaming::InPlace
+        self.precision == Some(Precision::F16)
     }
 
     /// This plan's memory estimate on `backend`, which a command line may choose over the
@@ -191,7 +194,7 @@ impl Plan {
             self.layout.grid.cells() as u64,
             backend,
             self.precision,
-            self.gpu_only(),
+            self.streaming,
             self.reads_fields(),
         );
         MemoryEstimate {
@@ -390,8 +393,13 @@ impl Plan {
             .backend
             .parse()
             .map_err(|e: String| check.invalid("run.backend", format!("\"{}\"", r.backend), e))?;
-        let gpu_only = f.precision == Some(Precision::F16) || f.streaming == Streaming::InPlace;
-        let lattice = host_lattice(cells, backend, f.precision, gpu_only, scene_reads_fields(s));
+        let lattice = host_lattice(
+            cells,
+            backend,
+            f.precision,
+            f.streaming,
+            scene_reads_fields(s),
+        );
         check_memory(&check, "domain.size", &lattice, "reduce domain.size")?;
         let layout = Layout::new(size, periodic, wall_velocity);
         let shapes = super::geometry::plan_obstacles(&check, &s.obstacles, &layout)?;
@@ -412,13 +420,7 @@ impl Plan {
                 "\"f32\" or \"f64\" on the CPU backend (16-bit storage is a GPU option)",
             ));
         }
-        if f.streaming == Streaming::InPlace && backend == BackendChoice::Cpu {
-            return Err(check.invalid(
-                "fluid.streaming",
-                "\"in-place\"",
-                "\"two-lattices\" on the CPU backend (in-place streaming is a GPU option)",
-            ));
-        }
+
         let check_every = check.steps("run.check_every", r.check_every, 1)?;
         let o = &s.output;
         let diagnostics_every = check.steps("output.every", o.every, 0)?;

@@ -282,16 +282,9 @@ pub fn open_backend(
                  backend, which has no workgroups"
             );
         }
-        if plan.streaming == crate::fluid::gpu::Streaming::InPlace {
-            return Err(FluidError::Gpu(
-                "in-place streaming is a GPU option; the CPU backend keeps two lattices (leave \
-                 fluid.streaming out, or run on the GPU backend)"
-                    .into(),
-            ));
-        }
         match plan.precision.unwrap_or(Precision::F64) {
-            Precision::F64 => Box::new(CpuFluid::<f64>::new(setup)?),
-            Precision::F32 => Box::new(CpuFluid::<f32>::new(setup)?),
+            Precision::F64 => Box::new(CpuFluid::<f64>::with_streaming(setup, plan.streaming)?),
+            Precision::F32 => Box::new(CpuFluid::<f32>::with_streaming(setup, plan.streaming)?),
             Precision::F16 => {
                 return Err(FluidError::Gpu(
                     "16-bit population storage is a GPU option; the CPU backend stores f32 or f64"

@@ -24,6 +24,7 @@
 //! stored; they are stored after the fixed links, so a moving link that shadows a fixed one with
 //! the same (cell, direction) wins. Both take only [`CheckedLinks`].
 
+use super::in_place::Slots;
 use super::{Real, SharedMut};
 use crate::fluid::boundary::CheckedLinks;
 use crate::fluid::{Grid, Link, LinkForce, NO_UPSTREAM};
@@ -88,12 +89,14 @@ fn reflect<T: Real>(
     (reflected, force)
 }
 
-/// The fixed links, in place. `solid` is the mask of this step (fixed solids and covered cells).
+/// The fixed links, in place. `solid` is the mask of this step (fixed solids and covered cells);
+/// `slots` says where the lattice holds each population (aligned, or swapped in place).
 pub fn bounce_back_links<T: Real>(
     grid: &Grid,
     links: &CheckedLinks,
     solid: &[bool],
     g: &mut [T],
+    slots: &Slots,
     forces: &mut [LinkForce],
     rho0: T,
 ) {
@@ -111,15 +114,16 @@ pub fn bounce_back_links<T: Real>(
                 *force = [0.0; 4];
                 return;
             }
-            // SAFETY: checked fixed links read only fluid cells and write only slot k of their own
-            // fixed solid target, and no two share a (cell, direction) and so a (target, k) pair:
-            // reads and writes never alias. Indices were range-checked when the links were.
-            let read = |i: usize, cell: u32| unsafe { *ptr.get().add(i * n + cell as usize) };
+            // SAFETY: checked fixed links read only fluid cells and write only population k of
+            // their own fixed solid target, and no two share a (cell, direction) and so a
+            // (target, k) pair; every population has one slot in either arrangement, so reads
+            // and writes never alias. Indices were range-checked when the links were.
+            let read = |i: usize, cell: u32| unsafe { *ptr.get().add(slots.at(i, cell as usize)) };
             let upstream_fluid = link.upstream != NO_UPSTREAM && !solid[link.upstream as usize];
             let (reflected, f) = reflect(link, upstream_fluid, read, rho0);
             let k = OPPOSITE[link.dir as usize];
             // SAFETY: see above; the target slot is owned by this link alone.
-            unsafe { *ptr.get().add(k * n + link.target as usize) = reflected };
+            unsafe { *ptr.get().add(slots.at(k, link.target as usize)) = reflected };
             *force = f;
         });
 }
@@ -130,6 +134,7 @@ pub fn bounce_back_moving_links<T: Real>(
     grid: &Grid,
     links: &CheckedLinks,
     g: &mut [T],
+    slots: &Slots,
     reflected: &mut Vec<T>,
     forces: &mut [LinkForce],
     rho0: T,
@@ -141,7 +146,7 @@ pub fn bounce_back_moving_links<T: Real>(
     reflected.resize(links.len(), T::zero());
     {
         let g: &[T] = g;
-        let read = |i: usize, cell: u32| g[i * n + cell as usize];
+        let read = |i: usize, cell: u32| g[slots.at(i, cell as usize)];
         links
             .par_iter()
             .zip(reflected.par_iter_mut().zip(forces.par_iter_mut()))
@@ -163,7 +168,7 @@ pub fn bounce_back_moving_links<T: Real>(
             // the links.
             unsafe {
                 *ptr.get()
-                    .add(OPPOSITE[link.dir as usize] * n + link.target as usize) = *r
+                    .add(slots.at(OPPOSITE[link.dir as usize], link.target as usize)) = *r
             };
         });
 }

@@ -22,6 +22,7 @@ pub mod aligned;
 pub mod bounce_back_links;
 pub mod collide;
 mod collide_lanes;
+pub mod in_place;
 pub mod stream_collide;
 pub mod update_fields;
 pub mod update_moving_nodes;
@@ -31,6 +32,7 @@ use super::boundary::{
     CheckedLinks, MovingLinkChecker, apply_node_changes, check_fixed_links, validate_node_changes,
 };
 use super::fluctuations::{Fluctuations, NoiseModes, step_key};
+use super::gpu::Streaming;
 use super::populations::Widen;
 use super::{DirectionSlot, DirectionValues, Populations};
 use super::{
@@ -39,6 +41,7 @@ use super::{
 };
 use crate::lattice::{Q, W};
 use aligned::AlignedBuf;
+use in_place::Slots;
 use std::ops::ControlFlow;
 
 /// The floating-point types the CPU backend runs in.
@@ -165,8 +168,13 @@ pub struct CpuFluid<T: Real> {
     /// Post-collision deviations of the current step (structure-of-arrays).
     /// Both lattices start on a cache line, for the non-temporal stores of `stream_collide`.
     current: AlignedBuf<T>,
-    /// The other half of the ping-pong pair.
+    /// The other half of the ping-pong pair (empty when streaming in place).
     next: AlignedBuf<T>,
+    /// Two lattices, or `current` alone streamed in place.
+    streaming: Streaming,
+    /// In place: whether `current` is swapped (after an odd number of steps since it was last
+    /// aligned); never with two lattices.
+    swapped: bool,
     links: CheckedLinks,
     forces: Vec<LinkForce>,
     moving: CheckedLinks,
@@ -186,8 +194,13 @@ pub struct CpuFluid<T: Real> {
 }
 
 impl<T: Real> CpuFluid<T> {
-    /// A fluid at rest at the rest density.
+    /// A fluid at rest at the rest density, in two lattices.
     pub fn new(setup: FluidSetup) -> Result<Self, FluidError> {
+        Self::with_streaming(setup, Streaming::TwoLattices)
+    }
+
+    /// A fluid at rest at the rest density, in the lattices `streaming` keeps.
+    pub fn with_streaming(setup: FluidSetup, streaming: Streaming) -> Result<Self, FluidError> {
         let n = setup.grid.cells();
         if setup.solid.len() != n {
             return Err(FluidError::BadLength {
@@ -204,7 +217,12 @@ impl<T: Real> CpuFluid<T> {
             rho0: setup.rho0,
             body_force: setup.body_force,
             current: AlignedBuf::zeroed(Q * n),
-            next: AlignedBuf::zeroed(Q * n),
+            next: AlignedBuf::zeroed(match streaming {
+                Streaming::TwoLattices => Q * n,
+                Streaming::InPlace => 0,
+            }),
+            streaming,
+            swapped: false,
             links: CheckedLinks::default(),
             forces: Vec::new(),
             moving: CheckedLinks::default(),
@@ -219,12 +237,27 @@ impl<T: Real> CpuFluid<T> {
         })
     }
 
+    /// Where `current` holds each population.
+    fn slots(&self) -> Slots {
+        Slots::new(self.grid, self.swapped)
+    }
+
+    /// Brings a swapped lattice back to aligned, where the host's reads and writes expect
+    /// population i of cell c at i * cells + c (one pass, at read-backs and uploads only).
+    fn align(&mut self) {
+        if self.swapped {
+            in_place::align(&self.grid, &mut self.current);
+            self.swapped = false;
+        }
+    }
+
     /// Sets every fluid cell to the equilibrium of the given density and velocity fields.
     pub fn set_equilibrium(
         &mut self,
         density: impl Fn(usize) -> f64,
         velocity: impl Fn(usize) -> [f64; 3],
     ) {
+        self.align();
         let n = self.grid.cells();
         for c in 0..n {
             if self.solid[c] {
@@ -243,11 +276,12 @@ impl<T: Real> CpuFluid<T> {
     pub fn mass(&self) -> f64 {
         let n = self.grid.cells();
         let fluid = self.solid.iter().filter(|s| !**s).count() as f64;
+        let slots = self.slots();
         let mut dev = 0.0;
         for i in 0..Q {
             dev += (0..n)
                 .filter(|&c| !self.solid[c])
-                .map(|c| self.current[i * n + c].as_f64())
+                .map(|c| self.current[slots.at(i, c)].as_f64())
                 .sum::<f64>();
         }
         fluid * self.rho0 + dev
@@ -256,8 +290,12 @@ impl<T: Real> CpuFluid<T> {
 
 impl<T: Real> FluidSolver for CpuFluid<T> {
     fn describe(&self) -> String {
+        let lattices = match self.streaming {
+            Streaming::TwoLattices => "",
+            Streaming::InPlace => ", one lattice streamed in place",
+        };
         format!(
-            "cpu ({}, {} threads)",
+            "cpu ({}{lattices}, {} threads)",
             T::NAME,
             rayon::current_num_threads()
         )
@@ -299,11 +337,13 @@ impl<T: Real> FluidSolver for CpuFluid<T> {
         )?;
         // Applied now rather than at the start of the step: the populations are the same
         // post-collision state either way, and the links must be checked against the new mask.
+        let slots = self.slots();
         update_moving_nodes::update_moving_nodes(
             &self.grid,
             &self.solid,
             changes,
             &mut self.current,
+            &slots,
             &mut self.node_exchange,
             T::of(self.rho0),
         );
@@ -341,11 +381,13 @@ impl<T: Real> FluidSolver for CpuFluid<T> {
         if !std::mem::take(&mut self.changes_pending) {
             self.node_exchange.clear();
         }
+        let slots = self.slots();
         bounce_back_links::bounce_back_links(
             &self.grid,
             &self.links,
             &self.solid,
             &mut self.current,
+            &slots,
             &mut self.forces,
             T::of(self.rho0),
         );
@@ -354,6 +396,7 @@ impl<T: Real> FluidSolver for CpuFluid<T> {
                 &self.grid,
                 &self.moving,
                 &mut self.current,
+                &slots,
                 &mut self.reflected,
                 &mut self.moving_forces,
                 T::of(self.rho0),
@@ -366,18 +409,35 @@ impl<T: Real> FluidSolver for CpuFluid<T> {
                 modes,
                 key: step_key(f.seed, self.noise_step),
             });
-        stream_collide::stream_collide_with_noise(
-            &self.grid,
-            &self.solid,
-            &self.current,
-            &mut self.next,
-            &self.relaxation,
-            T::of(self.rho0),
-            self.body_force.map(T::of),
-            noise.as_ref(),
-        );
+        match self.streaming {
+            Streaming::TwoLattices => {
+                stream_collide::stream_collide_with_noise(
+                    &self.grid,
+                    &self.solid,
+                    &self.current,
+                    &mut self.next,
+                    &self.relaxation,
+                    T::of(self.rho0),
+                    self.body_force.map(T::of),
+                    noise.as_ref(),
+                );
+                std::mem::swap(&mut self.current, &mut self.next);
+            }
+            Streaming::InPlace => {
+                in_place::stream_collide_in_place(
+                    &self.grid,
+                    &self.solid,
+                    &mut self.current,
+                    self.swapped,
+                    &self.relaxation,
+                    T::of(self.rho0),
+                    self.body_force.map(T::of),
+                    noise.as_ref(),
+                );
+                self.swapped = !self.swapped;
+            }
+        }
         self.noise_step += 1;
-        std::mem::swap(&mut self.current, &mut self.next);
         Ok(())
     }
 
@@ -416,6 +476,7 @@ impl<T: Real> FluidSolver for CpuFluid<T> {
     }
 
     fn guard_stats(&mut self) -> Result<GuardStats, FluidError> {
+        self.align();
         // Without the fields: 32 bytes a cell that the reduction does not need to hold.
         Ok(update_fields::guard_stats(
             &self.grid,
@@ -427,6 +488,7 @@ impl<T: Real> FluidSolver for CpuFluid<T> {
     }
 
     fn fields(&mut self) -> Result<Fields, FluidError> {
+        self.align();
         Ok(update_fields::update_fields(
             &self.grid,
             &self.solid,
@@ -437,18 +499,22 @@ impl<T: Real> FluidSolver for CpuFluid<T> {
     }
 
     fn populations(&mut self) -> Result<Vec<f64>, FluidError> {
+        self.align();
         Ok(self.current.iter().map(|v| v.as_f64()).collect())
     }
 
     fn set_populations(&mut self, g: &[f64]) -> Result<(), FluidError> {
+        self.align();
         fill(&mut self.current, g, T::of)
     }
 
     fn stored_populations(&mut self) -> Result<Populations, FluidError> {
+        self.align();
         Ok(T::stored_copy(&self.current))
     }
 
     fn set_stored_populations(&mut self, g: &Populations) -> Result<(), FluidError> {
+        self.align();
         match g {
             Populations::F64(v) => fill(&mut self.current, v, T::of),
             Populations::F32(v) => fill(&mut self.current, v, |x| T::of(x as f64)),
@@ -459,6 +525,7 @@ impl<T: Real> FluidSolver for CpuFluid<T> {
         &mut self,
         visit: &mut dyn FnMut(usize, DirectionValues<'_>) -> ControlFlow<()>,
     ) -> Result<(), FluidError> {
+        self.align();
         let n = self.grid.cells();
         for (i, values) in self.current.chunks_exact(n).enumerate() {
             if visit(i, T::direction(values)).is_break() {
@@ -472,6 +539,7 @@ impl<T: Real> FluidSolver for CpuFluid<T> {
         &mut self,
         fill: &mut dyn FnMut(usize, DirectionSlot<'_>) -> ControlFlow<()>,
     ) -> Result<(), FluidError> {
+        self.align();
         let n = self.grid.cells();
         for (i, values) in self.current.chunks_exact_mut(n).enumerate() {
             if fill(i, T::slot(values)).is_break() {
@@ -482,6 +550,7 @@ impl<T: Real> FluidSolver for CpuFluid<T> {
     }
 
     fn population_outside(&mut self, bound: f64) -> Result<Option<(usize, f64)>, FluidError> {
+        self.align();
         // In place: the lattice is on the host already, so no copy of it is made.
         Ok(crate::fluid::populations::first_outside(
             &self.current,

@@ -14,6 +14,7 @@
 
 use super::Real;
 use super::collide::equilibrium;
+use super::in_place::Slots;
 use crate::fluid::{COVERED, Grid, NodeChange, NodeExchange};
 use crate::lattice::{C, Q};
 
@@ -24,6 +25,7 @@ pub fn update_moving_nodes<T: Real>(
     solid: &[bool],
     changes: &[NodeChange],
     g: &mut [T],
+    slots: &Slots,
     exchange: &mut Vec<NodeExchange>,
     rho0: T,
 ) {
@@ -34,7 +36,7 @@ pub fn update_moving_nodes<T: Real>(
         let mut m = [T::zero(); 3];
         let mut drho = T::zero();
         for i in 0..Q {
-            let v = g[i * n + cell];
+            let v = g[slots.at(i, cell)];
             drho = drho + v;
             for a in 0..3 {
                 m[a] = m[a] + T::of(C[i][a] as f64) * v;
@@ -60,7 +62,7 @@ pub fn update_moving_nodes<T: Real>(
             if !solid[nb] {
                 let mut d = T::zero();
                 for i in 0..Q {
-                    d = d + g[i * n + nb];
+                    d = d + g[slots.at(i, nb)];
                 }
                 sum = sum + d;
                 count += 1;
@@ -73,7 +75,7 @@ pub fn update_moving_nodes<T: Real>(
         };
         let u = [0, 1, 2].map(|a| T::of(ch.velocity[a] as f64));
         for i in 0..Q {
-            g[i * n + cell] = equilibrium(i, drho, rho0 + drho, u);
+            g[slots.at(i, cell)] = equilibrium(i, drho, rho0 + drho, u);
         }
         let [mx, my, mz, m] = moments(g, cell);
         exchange.push([-mx, -my, -mz, -m]);
