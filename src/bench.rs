@@ -81,6 +81,9 @@ pub fn check_grid(backend: BenchBackend, size: [usize; 3]) -> Result<(), BenchEr
 pub enum BenchBackend {
     CpuF32,
     CpuF64,
+    /// The CPU backend with one lattice streamed in place (its cell-at-a-time kernel).
+    CpuF32InPlace,
+    CpuF64InPlace,
     /// The wgpu backend (f32) on the adapter [`GpuDevice::open`] picks.
     Gpu,
     /// The wgpu backend with the populations stored in 16 bits (collided in f32).
@@ -97,6 +100,8 @@ impl std::str::FromStr for BenchBackend {
         [
             BenchBackend::CpuF32,
             BenchBackend::CpuF64,
+            BenchBackend::CpuF32InPlace,
+            BenchBackend::CpuF64InPlace,
             BenchBackend::Gpu,
             BenchBackend::GpuF16,
             BenchBackend::GpuInPlace,
@@ -106,20 +111,22 @@ impl std::str::FromStr for BenchBackend {
         .find(|b| b.label() == s)
         .ok_or_else(|| {
             format!(
-                "--backend {s}: allowed are cpu-f32, cpu-f64, gpu, gpu-f16, gpu-in-place, \
-                 gpu-f16-in-place"
+                "--backend {s}: allowed are cpu-f32, cpu-f64, cpu-f32-in-place, cpu-f64-in-place, \
+                 gpu, gpu-f16, gpu-in-place, gpu-f16-in-place"
             )
         })
     }
 }
 
 impl BenchBackend {
-    /// The name `--backend` takes: cpu-f32, cpu-f64, gpu, gpu-f16, gpu-in-place or
-    /// gpu-f16-in-place.
+    /// The name `--backend` takes: cpu-f32, cpu-f64, cpu-f32-in-place, cpu-f64-in-place, gpu,
+    /// gpu-f16, gpu-in-place or gpu-f16-in-place.
     pub fn label(&self) -> &'static str {
         match self {
             BenchBackend::CpuF32 => "cpu-f32",
             BenchBackend::CpuF64 => "cpu-f64",
+            BenchBackend::CpuF32InPlace => "cpu-f32-in-place",
+            BenchBackend::CpuF64InPlace => "cpu-f64-in-place",
             BenchBackend::Gpu => "gpu",
             BenchBackend::GpuF16 => "gpu-f16",
             BenchBackend::GpuInPlace => "gpu-in-place",
@@ -127,10 +134,11 @@ impl BenchBackend {
         }
     }
 
-    /// The backend column of a row: cpu, gpu, or gpu-in-place for one lattice streamed in place.
+    /// The backend column of a row: cpu or gpu, with -in-place for one lattice streamed in place.
     pub fn name(&self) -> &'static str {
         match self {
             BenchBackend::CpuF32 | BenchBackend::CpuF64 => "cpu",
+            BenchBackend::CpuF32InPlace | BenchBackend::CpuF64InPlace => "cpu-in-place",
             BenchBackend::Gpu | BenchBackend::GpuF16 => "gpu",
             BenchBackend::GpuInPlace | BenchBackend::GpuF16InPlace => "gpu-in-place",
         }
@@ -138,13 +146,22 @@ impl BenchBackend {
 
     /// Whether it runs on the GPU adapter.
     pub fn is_gpu(&self) -> bool {
-        !matches!(self, BenchBackend::CpuF32 | BenchBackend::CpuF64)
+        !matches!(
+            self,
+            BenchBackend::CpuF32
+                | BenchBackend::CpuF64
+                | BenchBackend::CpuF32InPlace
+                | BenchBackend::CpuF64InPlace
+        )
     }
 
     pub fn precision(&self) -> &'static str {
         match self {
-            BenchBackend::CpuF32 | BenchBackend::Gpu | BenchBackend::GpuInPlace => "f32",
-            BenchBackend::CpuF64 => "f64",
+            BenchBackend::CpuF32
+            | BenchBackend::CpuF32InPlace
+            | BenchBackend::Gpu
+            | BenchBackend::GpuInPlace => "f32",
+            BenchBackend::CpuF64 | BenchBackend::CpuF64InPlace => "f64",
             BenchBackend::GpuF16 | BenchBackend::GpuF16InPlace => "f16",
         }
     }
@@ -152,18 +169,22 @@ impl BenchBackend {
     /// Bytes of one stored population value.
     pub fn value_bytes(&self) -> usize {
         match self {
-            BenchBackend::CpuF32 | BenchBackend::Gpu | BenchBackend::GpuInPlace => 4,
-            BenchBackend::CpuF64 => 8,
+            BenchBackend::CpuF32
+            | BenchBackend::CpuF32InPlace
+            | BenchBackend::Gpu
+            | BenchBackend::GpuInPlace => 4,
+            BenchBackend::CpuF64 | BenchBackend::CpuF64InPlace => 8,
             BenchBackend::GpuF16 | BenchBackend::GpuF16InPlace => 2,
         }
     }
 
-    /// How the GPU backend moves the populations (two lattices on the CPU).
+    /// How the backend moves the populations.
     pub fn streaming(&self) -> crate::fluid::gpu::Streaming {
         match self {
-            BenchBackend::GpuInPlace | BenchBackend::GpuF16InPlace => {
-                crate::fluid::gpu::Streaming::InPlace
-            }
+            BenchBackend::CpuF32InPlace
+            | BenchBackend::CpuF64InPlace
+            | BenchBackend::GpuInPlace
+            | BenchBackend::GpuF16InPlace => crate::fluid::gpu::Streaming::InPlace,
             _ => crate::fluid::gpu::Streaming::TwoLattices,
         }
     }
@@ -287,8 +308,12 @@ impl Runner {
 
     fn open_default(backend: BenchBackend, setup: FluidSetup) -> Result<Self, FluidError> {
         Ok(match backend {
-            BenchBackend::CpuF32 => Runner::Cpu(Box::new(CpuFluid::<f32>::new(setup)?)),
-            BenchBackend::CpuF64 => Runner::Cpu(Box::new(CpuFluid::<f64>::new(setup)?)),
+            BenchBackend::CpuF32 | BenchBackend::CpuF32InPlace => Runner::Cpu(Box::new(
+                CpuFluid::<f32>::with_streaming(setup, backend.streaming())?,
+            )),
+            BenchBackend::CpuF64 | BenchBackend::CpuF64InPlace => Runner::Cpu(Box::new(
+                CpuFluid::<f64>::with_streaming(setup, backend.streaming())?,
+            )),
             BenchBackend::Gpu => {
                 Runner::Gpu(Box::new(GpuFluid::with_device(GpuDevice::open()?, setup)?))
             }
@@ -549,11 +574,11 @@ pub fn measure_scene(
         )));
     }
     let choice = match backend {
-        BenchBackend::CpuF32 => {
+        BenchBackend::CpuF32 | BenchBackend::CpuF32InPlace => {
             plan.precision = Some(Precision::F32);
             BackendChoice::Cpu
         }
-        BenchBackend::CpuF64 => {
+        BenchBackend::CpuF64 | BenchBackend::CpuF64InPlace => {
             plan.precision = Some(Precision::F64);
             BackendChoice::Cpu
         }

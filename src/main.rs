@@ -76,9 +76,9 @@ enum Command {
     },
     /// Measure fluid throughput (MLUPS and achieved bandwidth) per backend, grid and operator.
     Bench {
-        /// Backends: any of cpu-f32, cpu-f64, gpu, gpu-f16, gpu-in-place, gpu-f16-in-place
-        /// (one lattice streamed in place; default: cpu-f32, cpu-f64 and gpu where there is an
-        /// adapter).
+        /// Backends: any of cpu-f32, cpu-f64, gpu, gpu-f16, and each with -in-place for one
+        /// lattice streamed in place (gpu-in-place, gpu-f16-in-place); default: cpu-f32, cpu-f64
+        /// and gpu where there is an adapter.
         #[arg(long, value_delimiter = ',')]
         backend: Vec<String>,
         /// Cubic grid edges, e.g. 64,96,140 (default 64,96,140).

@@ -78,15 +78,29 @@ pub fn stream_collide_in_place<T: Real>(
     assert_eq!(solid.len(), n, "one solid flag per cell");
     assert_eq!(g.len(), Q * n, "19 populations per cell");
     let ptr = SharedMut::new(g.as_mut_ptr());
-    let (nx, ny) = (grid.nx, grid.ny);
-    (0..ny * grid.nz).into_par_iter().for_each(|row| {
+    let (nx, ny, nz) = (grid.nx, grid.ny, grid.nz);
+    // The index step of c_i, for the cells whose neighbours need no wrapping.
+    let step: [isize; Q] = std::array::from_fn(|i| {
+        let c = C[i].map(|v| v as isize);
+        c[0] + nx as isize * (c[1] + ny as isize * c[2])
+    });
+    (0..ny * nz).into_par_iter().for_each(|row| {
         let (y, z) = (row % ny, row / ny);
+        let inner_row = y > 0 && y + 1 < ny && z > 0 && z + 1 < nz;
         for x in 0..nx {
             let cell = x + nx * row;
             if solid[cell] {
                 continue;
             }
             let at = [x, y, z];
+            let inner = inner_row && x > 0 && x + 1 < nx;
+            let shifted = |i: usize, sign: isize| {
+                if inner {
+                    (cell as isize + sign * step[i]) as usize
+                } else {
+                    neighbour(grid, at, i, sign as i64)
+                }
+            };
             // Aligned: f_i(x) = f*_i(x - c_i) at (x - c_i, i), and f*_i(x) goes to
             // (x + c_i, opposite(i)), which is where f_opposite(i)(x) was read. Swapped: both at
             // the cell's own (x, opposite(i)) and (x, i).
@@ -94,14 +108,14 @@ pub fn stream_collide_in_place<T: Real>(
                 if swapped {
                     OPPOSITE[i] * n + cell
                 } else {
-                    i * n + neighbour(grid, at, i, -1)
+                    i * n + shifted(i, -1)
                 }
             };
             let to = |i: usize| {
                 if swapped {
                     i * n + cell
                 } else {
-                    OPPOSITE[i] * n + neighbour(grid, at, i, 1)
+                    OPPOSITE[i] * n + shifted(i, 1)
                 }
             };
             let mut f = [T::zero(); Q];
