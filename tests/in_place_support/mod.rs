@@ -150,33 +150,21 @@ pub fn assert_same(what: &str, two: &State, one: &State) {
         one.fluid_populations.len(),
         "{what}: the two runs have different fluid cells"
     );
-    if let Some(d) = first_difference(&two.fluid_populations, &one.fluid_populations) {
-        panic!(
-            "{what}: fluid population {} is {:e} with two lattices, {:e} in place",
-            d.0, d.1, d.2
-        );
-    }
-    if let Some(d) = first_difference(&two.density, &one.density) {
-        panic!(
-            "{what}: density of cell {} is {:e} against {:e}",
-            d.0, d.1, d.2
-        );
-    }
-    let (u2, u1): (Vec<f64>, Vec<f64>) = (
-        two.velocity.iter().flatten().copied().collect(),
-        one.velocity.iter().flatten().copied().collect(),
-    );
-    if let Some(d) = first_difference(&u2, &u1) {
-        panic!(
-            "{what}: velocity component {} is {:e} against {:e}",
-            d.0, d.1, d.2
-        );
-    }
-    if let Some(d) = first_difference(&two.bodies, &one.bodies) {
-        panic!(
-            "{what}: body coordinate {} is {:e} against {:e}",
-            d.0, d.1, d.2
-        );
+    let flat = |v: &[[f64; 3]]| v.iter().flatten().copied().collect::<Vec<f64>>();
+    let (u2, u1) = (flat(&two.velocity), flat(&one.velocity));
+    for (name, a, b) in [
+        (
+            "fluid population",
+            &two.fluid_populations,
+            &one.fluid_populations,
+        ),
+        ("density of cell", &two.density, &one.density),
+        ("velocity component", &u2, &u1),
+        ("body coordinate", &two.bodies, &one.bodies),
+    ] {
+        if let Some((k, x, y)) = first_difference(a, b) {
+            panic!("{what}: {name} {k} is {x:e} with two lattices, {y:e} in place");
+        }
     }
 }
 

@@ -126,8 +126,8 @@ impl MemoryLimits {
     }
 
     /// What the storage bindings the kernels may use can hold for the lattices of `streaming`
-    /// (see [`Streaming::bindings_needed`]); a lattice never needs more than one binding per
-    /// direction. This is the "available" figure of [`FluidError::OutOfMemory`].
+    /// (two lattices: stream_collide binds both and the solid mask; one: update_fields binds it
+    /// and four field arrays); a lattice never needs more than one binding per direction. This is the "available" figure of [`FluidError::OutOfMemory`].
     pub fn population_capacity(&self, streaming: Streaming) -> u64 {
         let max_buffers = streaming.max_buffers(self.max_storage_buffers_per_shader_stage);
         streaming.copies() * max_buffers.min(Q as u64) * self.per_binding()
