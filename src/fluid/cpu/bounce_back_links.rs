@@ -91,12 +91,12 @@ fn reflect<T: Real>(
 
 /// The fixed links, in place. `solid` is the mask of this step (fixed solids and covered cells);
 /// `slots` says where the lattice holds each population (aligned, or swapped in place).
-pub fn bounce_back_links<T: Real>(
+pub fn bounce_back_links<T: Real, S: Slots>(
     grid: &Grid,
     links: &CheckedLinks,
     solid: &[bool],
     g: &mut [T],
-    slots: &Slots,
+    slots: &S,
     forces: &mut [LinkForce],
     rho0: T,
 ) {
@@ -130,11 +130,11 @@ pub fn bounce_back_links<T: Real>(
 
 /// The moving links, in two phases: all reflected populations into `reflected` (reused between
 /// steps), then stored into their targets.
-pub fn bounce_back_moving_links<T: Real>(
+pub fn bounce_back_moving_links<T: Real, S: Slots>(
     grid: &Grid,
     links: &CheckedLinks,
     g: &mut [T],
-    slots: &Slots,
+    slots: &S,
     reflected: &mut Vec<T>,
     forces: &mut [LinkForce],
     rho0: T,

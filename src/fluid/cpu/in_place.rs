@@ -17,31 +17,54 @@ use crate::lattice::{C, OPPOSITE, Q};
 use rayon::prelude::*;
 
 /// Where a lattice holds f*_i(x): the index of that value in the structure-of-arrays lattice.
-#[derive(Clone, Copy, Debug)]
-pub struct Slots {
-    grid: Grid,
-    cells: usize,
-    swapped: bool,
+/// One type per arrangement, so that the links of a two-lattice run (always aligned) compile to
+/// the index they always had, with no test of the arrangement at each access.
+pub trait Slots: Copy + Send + Sync {
+    /// The index of f*_i(`cell`).
+    fn at(&self, i: usize, cell: usize) -> usize;
 }
 
-impl Slots {
-    /// The slots of a lattice of `grid`, swapped or aligned (always aligned with two lattices).
-    pub fn new(grid: Grid, swapped: bool) -> Self {
+/// An aligned lattice: f*_i(x) at (x, i).
+#[derive(Clone, Copy, Debug)]
+pub struct Aligned {
+    cells: usize,
+}
+
+impl Aligned {
+    pub fn new(grid: Grid) -> Self {
+        Self {
+            cells: grid.cells(),
+        }
+    }
+}
+
+impl Slots for Aligned {
+    #[inline(always)]
+    fn at(&self, i: usize, cell: usize) -> usize {
+        i * self.cells + cell
+    }
+}
+
+/// A swapped lattice: f*_i(x) at (x + c_i, opposite(i)).
+#[derive(Clone, Copy, Debug)]
+pub struct Swapped {
+    grid: Grid,
+    cells: usize,
+}
+
+impl Swapped {
+    pub fn new(grid: Grid) -> Self {
         Self {
             grid,
             cells: grid.cells(),
-            swapped,
         }
     }
+}
 
-    /// The index of f*_i(`cell`).
-    #[inline]
-    pub fn at(&self, i: usize, cell: usize) -> usize {
-        if self.swapped {
-            OPPOSITE[i] * self.cells + self.grid.offset(cell, C[i])
-        } else {
-            i * self.cells + cell
-        }
+impl Slots for Swapped {
+    #[inline(always)]
+    fn at(&self, i: usize, cell: usize) -> usize {
+        OPPOSITE[i] * self.cells + self.grid.offset(cell, C[i])
     }
 }
 
@@ -60,6 +83,12 @@ fn neighbour(grid: &Grid, [x, y, z]: [usize; 3], i: usize, sign: i64) -> usize {
 /// the lattice is in (`swapped`), collides (with the step's thermal noise when given) and writes
 /// f*_i(x) back into the slots it read, which leaves the lattice in the other arrangement. Solid
 /// cells are left alone.
+///
+/// A row of cells (fixed y and z) at a time: each direction's values are copied in as one run of
+/// the row (from the neighbouring row, shifted by c_i, when aligned; from the row itself when
+/// swapped), collided a cell at a time, and copied out as runs, so that memory is read and written
+/// in the lattice's own order. A row's slots are its own in either arrangement, so rows run in
+/// parallel and a row reads all its slots before it writes any.
 #[expect(
     clippy::too_many_arguments,
     reason = "the inputs of the two-lattice kernel, with the arrangement in place of a second lattice"
@@ -79,64 +108,81 @@ pub fn stream_collide_in_place<T: Real>(
     assert_eq!(g.len(), Q * n, "19 populations per cell");
     let ptr = SharedMut::new(g.as_mut_ptr());
     let (nx, ny, nz) = (grid.nx, grid.ny, grid.nz);
-    // The index step of c_i, for the cells whose neighbours need no wrapping.
-    let step: [isize; Q] = std::array::from_fn(|i| {
-        let c = C[i].map(|v| v as isize);
-        c[0] + nx as isize * (c[1] + ny as isize * c[2])
-    });
-    (0..ny * nz).into_par_iter().for_each(|row| {
-        let (y, z) = (row % ny, row / ny);
-        let inner_row = y > 0 && y + 1 < ny && z > 0 && z + 1 < nz;
-        for x in 0..nx {
-            let cell = x + nx * row;
-            if solid[cell] {
-                continue;
+    // The first index of the run of direction i holding the row's f_i (sign -1) or receiving its
+    // f*_i (sign +1), and the shift of x along it.
+    let run = move |i: usize, y: usize, z: usize, sign: i64| -> (usize, i64) {
+        let c = C[i];
+        let yy = wrap(y as i64 + sign * c[1] as i64, ny);
+        let zz = wrap(z as i64 + sign * c[2] as i64, nz);
+        (nx * (yy + ny * zz), sign * c[0] as i64)
+    };
+    (0..ny * nz).into_par_iter().for_each_init(
+        || vec![T::zero(); Q * nx],
+        |buf, row| {
+            let (y, z) = (row % ny, row / ny);
+            let cells = &solid[nx * row..nx * (row + 1)];
+            if cells.iter().all(|&s| s) {
+                return;
             }
-            let at = [x, y, z];
-            let inner = inner_row && x > 0 && x + 1 < nx;
-            let shifted = |i: usize, sign: isize| {
-                if inner {
-                    (cell as isize + sign * step[i]) as usize
-                } else {
-                    neighbour(grid, at, i, sign as i64)
-                }
-            };
-            // Aligned: f_i(x) = f*_i(x - c_i) at (x - c_i, i), and f*_i(x) goes to
-            // (x + c_i, opposite(i)), which is where f_opposite(i)(x) was read. Swapped: both at
-            // the cell's own (x, opposite(i)) and (x, i).
-            let from = |i: usize| {
+            // In: buf[i * nx + x] = f_i(x). Aligned: f*_i(x - c_i) at (x - c_i, i); swapped: at
+            // (x, opposite(i)).
+            for i in 0..Q {
+                let out = &mut buf[i * nx..(i + 1) * nx];
                 if swapped {
-                    OPPOSITE[i] * n + cell
+                    let base = OPPOSITE[i] * n + nx * row;
+                    for (x, v) in out.iter_mut().enumerate() {
+                        // SAFETY: the row's own slots (see above); in range.
+                        *v = unsafe { *ptr.get().add(base + x) };
+                    }
                 } else {
-                    i * n + shifted(i, -1)
+                    let (start, dx) = run(i, y, z, -1);
+                    let base = i * n + start;
+                    for (x, v) in out.iter_mut().enumerate() {
+                        let xs = wrap(x as i64 + dx, nx);
+                        // SAFETY: as above.
+                        *v = unsafe { *ptr.get().add(base + xs) };
+                    }
                 }
-            };
-            let to = |i: usize| {
+            }
+            for (x, _) in cells.iter().enumerate().filter(|(_, s)| !**s) {
+                let mut f: [T; Q] = std::array::from_fn(|i| buf[i * nx + x]);
+                // The density as the kernels form it for the noise: rho_0 + the deviations in
+                // order.
+                let rho = rho0 + f.iter().fold(T::zero(), |s, &v| s + v);
+                collide(&mut f, relax, rho0, force);
+                if let Some(s) = noise {
+                    add_noise(&mut f, rho, T::of(s.kt), &s.modes, s.key, x + nx * row);
+                }
+                for (i, v) in f.iter().enumerate() {
+                    buf[i * nx + x] = *v;
+                }
+            }
+            // Out: f*_i(x) to the slots read. Aligned: (x + c_i, opposite(i)); swapped: (x, i).
+            for i in 0..Q {
+                let values = &buf[i * nx..(i + 1) * nx];
+                let fluid = values
+                    .iter()
+                    .zip(cells)
+                    .enumerate()
+                    .filter(|(_, (_, s))| !**s);
                 if swapped {
-                    i * n + cell
+                    let base = i * n + nx * row;
+                    for (x, (v, _)) in fluid {
+                        // SAFETY: as above.
+                        unsafe { *ptr.get().add(base + x) = *v };
+                    }
                 } else {
-                    OPPOSITE[i] * n + shifted(i, 1)
+                    let (start, dx) = run(i, y, z, 1);
+                    let base = OPPOSITE[i] * n + start;
+                    for (x, (v, _)) in fluid {
+                        let xd = wrap(x as i64 + dx, nx);
+                        // SAFETY: as above.
+                        unsafe { *ptr.get().add(base + xd) = *v };
+                    }
                 }
-            };
-            let mut f = [T::zero(); Q];
-            for (i, v) in f.iter_mut().enumerate() {
-                // SAFETY: the cell reads and writes the same 19 slots, which belong to no other
-                // cell in this arrangement (each f*_i(x) has one slot); indices are in range as
-                // neighbours of an in-range cell.
-                *v = unsafe { *ptr.get().add(from(i)) };
             }
-            // The density as the kernels form it for the noise: rho_0 + the deviations in order.
-            let rho = rho0 + f.iter().fold(T::zero(), |s, &v| s + v);
-            collide(&mut f, relax, rho0, force);
-            if let Some(s) = noise {
-                add_noise(&mut f, rho, T::of(s.kt), &s.modes, s.key, cell);
-            }
-            for (i, v) in f.iter().enumerate() {
-                // SAFETY: as above.
-                unsafe { *ptr.get().add(to(i)) = *v };
-            }
-        }
-    });
+        },
+    );
 }
 
 /// Turns a swapped lattice aligned, or an aligned one swapped: the slots (x, i) and
@@ -175,19 +221,22 @@ mod tests {
     fn both_arrangements_are_permutations_and_align_maps_one_onto_the_other() {
         let grid = Grid::new(5, 4, 3);
         let n = grid.cells();
-        for swapped in [false, true] {
-            let s = Slots::new(grid, swapped);
+        let at: [&dyn Fn(usize, usize) -> usize; 2] =
+            [&|i, c| Aligned::new(grid).at(i, c), &|i, c| {
+                Swapped::new(grid).at(i, c)
+            }];
+        for at in at {
             let mut seen = vec![false; Q * n];
             for c in 0..n {
                 for i in 0..Q {
-                    let k = s.at(i, c);
+                    let k = at(i, c);
                     assert!(!seen[k], "slot {k} holds two values");
                     seen[k] = true;
                 }
             }
         }
         // A swapped lattice whose value at the slot of f*_i(c) is i * n + c.
-        let swapped = Slots::new(grid, true);
+        let swapped = Swapped::new(grid);
         let mut g = vec![0.0f64; Q * n];
         for c in 0..n {
             for i in 0..Q {

@@ -41,7 +41,7 @@ use super::{
 };
 use crate::lattice::{Q, W};
 use aligned::AlignedBuf;
-use in_place::Slots;
+use in_place::{Aligned, Slots, Swapped};
 use std::ops::ControlFlow;
 
 /// The floating-point types the CPU backend runs in.
@@ -237,9 +237,54 @@ impl<T: Real> CpuFluid<T> {
         })
     }
 
-    /// Where `current` holds each population.
-    fn slots(&self) -> Slots {
-        Slots::new(self.grid, self.swapped)
+    /// The fixed and the moving links on `current`, whose populations `slots` finds.
+    fn bounce_back<S: Slots>(&mut self, slots: &S) {
+        bounce_back_links::bounce_back_links(
+            &self.grid,
+            &self.links,
+            &self.solid,
+            &mut self.current,
+            slots,
+            &mut self.forces,
+            T::of(self.rho0),
+        );
+        if !self.moving.is_empty() {
+            bounce_back_links::bounce_back_moving_links(
+                &self.grid,
+                &self.moving,
+                &mut self.current,
+                slots,
+                &mut self.reflected,
+                &mut self.moving_forces,
+                T::of(self.rho0),
+            );
+        }
+    }
+
+    /// The node changes on `current`, whose populations `slots` finds.
+    fn update_nodes<S: Slots>(&mut self, changes: &[NodeChange], slots: &S) {
+        update_moving_nodes::update_moving_nodes(
+            &self.grid,
+            &self.solid,
+            changes,
+            &mut self.current,
+            slots,
+            &mut self.node_exchange,
+            T::of(self.rho0),
+        );
+    }
+
+    /// The deviations of the fluid cells summed in f64, their populations found by `slots`.
+    fn deviation_sum<S: Slots>(&self, slots: &S) -> f64 {
+        let n = self.grid.cells();
+        let mut dev = 0.0;
+        for i in 0..Q {
+            dev += (0..n)
+                .filter(|&c| !self.solid[c])
+                .map(|c| self.current[slots.at(i, c)].as_f64())
+                .sum::<f64>();
+        }
+        dev
     }
 
     /// Brings a swapped lattice back to aligned, where the host's reads and writes expect
@@ -274,16 +319,12 @@ impl<T: Real> CpuFluid<T> {
 
     /// Total mass of the fluid cells, sum over cells of rho_0 + sum_i g_i, accumulated in f64.
     pub fn mass(&self) -> f64 {
-        let n = self.grid.cells();
         let fluid = self.solid.iter().filter(|s| !**s).count() as f64;
-        let slots = self.slots();
-        let mut dev = 0.0;
-        for i in 0..Q {
-            dev += (0..n)
-                .filter(|&c| !self.solid[c])
-                .map(|c| self.current[slots.at(i, c)].as_f64())
-                .sum::<f64>();
-        }
+        let dev = if self.swapped {
+            self.deviation_sum(&Swapped::new(self.grid))
+        } else {
+            self.deviation_sum(&Aligned::new(self.grid))
+        };
         fluid * self.rho0 + dev
     }
 }
@@ -337,16 +378,11 @@ impl<T: Real> FluidSolver for CpuFluid<T> {
         )?;
         // Applied now rather than at the start of the step: the populations are the same
         // post-collision state either way, and the links must be checked against the new mask.
-        let slots = self.slots();
-        update_moving_nodes::update_moving_nodes(
-            &self.grid,
-            &self.solid,
-            changes,
-            &mut self.current,
-            &slots,
-            &mut self.node_exchange,
-            T::of(self.rho0),
-        );
+        if self.swapped {
+            self.update_nodes(changes, &Swapped::new(self.grid));
+        } else {
+            self.update_nodes(changes, &Aligned::new(self.grid));
+        }
         apply_node_changes(&mut self.solid, changes);
         self.changes_pending = true;
         if let Some(links) = links {
@@ -381,26 +417,10 @@ impl<T: Real> FluidSolver for CpuFluid<T> {
         if !std::mem::take(&mut self.changes_pending) {
             self.node_exchange.clear();
         }
-        let slots = self.slots();
-        bounce_back_links::bounce_back_links(
-            &self.grid,
-            &self.links,
-            &self.solid,
-            &mut self.current,
-            &slots,
-            &mut self.forces,
-            T::of(self.rho0),
-        );
-        if !self.moving.is_empty() {
-            bounce_back_links::bounce_back_moving_links(
-                &self.grid,
-                &self.moving,
-                &mut self.current,
-                &slots,
-                &mut self.reflected,
-                &mut self.moving_forces,
-                T::of(self.rho0),
-            );
+        if self.swapped {
+            self.bounce_back(&Swapped::new(self.grid));
+        } else {
+            self.bounce_back(&Aligned::new(self.grid));
         }
         let noise = self
             .fluctuations

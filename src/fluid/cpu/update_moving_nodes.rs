@@ -20,12 +20,12 @@ use crate::lattice::{C, Q};
 
 /// Applies `changes` (validated against `solid`) to the populations `g` and writes one exchange
 /// per change into `exchange` (reused between steps).
-pub fn update_moving_nodes<T: Real>(
+pub fn update_moving_nodes<T: Real, S: Slots>(
     grid: &Grid,
     solid: &[bool],
     changes: &[NodeChange],
     g: &mut [T],
-    slots: &Slots,
+    slots: &S,
     exchange: &mut Vec<NodeExchange>,
     rho0: T,
 ) {
