@@ -1,5 +1,5 @@
 //! Declarations shared by every fluid kernel: the uniform block, the link record and the D3Q19
-//! lattice functions. The placeholders in double braces are filled by src/fluid/gpu/codegen.rs from
+//! lattice functions. The placeholders in double braces are filled by src/fluid/gpu/codegen/ from
 //! src/lattice.rs; nothing here repeats a lattice constant by hand. This part holds no kernel.
 
 // Keep in sync with `FluidParams` in src/fluid/gpu/params.rs (size and offsets asserted there).
