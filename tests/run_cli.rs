@@ -351,3 +351,59 @@ fn a_checkpoint_of_another_scene_is_refused() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("different scene"), "{err}");
 }
+
+/// A run streamed in place (`fluid.streaming = "in-place"`), checkpointed after an odd step count
+/// (its lattice swapped) and resumed, ends where the uninterrupted in-place run and the
+/// two-lattice run end, bit for bit: the checkpoint is written from the aligned lattice and read
+/// back into one.
+#[test]
+fn an_in_place_run_resumed_from_an_odd_step_ends_where_the_two_lattice_run_ends() {
+    let dir = tempfile::tempdir().expect("temporary directory");
+    let base = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/cilia_solids.toml"),
+    )
+    .expect("shipped scene")
+    .replace(
+        "[output]\n",
+        "[output]\nfields_every = 62\ncheckpoint_every = 31\n",
+    );
+    let two = dir.path().join("two.toml");
+    std::fs::write(&two, format!("{base}\n[fluid]\nprecision = \"f32\"\n")).expect("write");
+    let one = dir.path().join("one.toml");
+    std::fs::write(
+        &one,
+        format!("{base}\n[fluid]\nprecision = \"f32\"\nstreaming = \"in-place\"\n"),
+    )
+    .expect("write");
+    let two_whole = dir.path().join("two_whole.h5");
+    run_to(&two, &two_whole, 62, None);
+    let first = dir.path().join("first.h5");
+    run_to(&one, &first, 31, None);
+    let resumed = dir.path().join("resumed.h5");
+    run_to(&one, &resumed, 62, Some(&first.with_extension("ckpt.h5")));
+    let read = |path: &Path, name: &str| -> Vec<f64> {
+        hdf5::File::open(path)
+            .expect("reopens")
+            .dataset(name)
+            .expect(name)
+            .read_raw()
+            .expect("values")
+    };
+    for name in [
+        "fields/step_00000062/velocity",
+        "fields/step_00000062/density",
+    ] {
+        let (a, b) = (read(&two_whole, name), read(&resumed, name));
+        assert!(a.iter().any(|&v| v != a[0]), "{name}: the flow has started");
+        assert_eq!(a, b, "{name} after resuming in place");
+    }
+    let (a, b) = (
+        read(&two_whole, "bodies/cilia/tip_position"),
+        read(&resumed, "bodies/cilia/tip_position"),
+    );
+    assert_eq!(
+        a[a.len() - 12..],
+        b[b.len() - 12..],
+        "tips after resuming in place"
+    );
+}
