@@ -287,6 +287,16 @@ fn an_f32_run_resumed_from_its_checkpoint_ends_exactly_where_an_uninterrupted_ru
     );
 }
 
+/// The values of dataset `name` of the results file at `path`.
+fn read(path: &Path, name: &str) -> Vec<f64> {
+    hdf5::File::open(path)
+        .expect("reopens")
+        .dataset(name)
+        .expect(name)
+        .read_raw()
+        .expect("values")
+}
+
 /// Runs `text` in `dir` 60 steps whole and 30 + 30 steps through a checkpoint, requires the two
 /// to agree to the bit, and returns the checkpoint's path.
 fn resumes_to_the_bit(dir: &Path, text: &str) -> std::path::PathBuf {
@@ -300,14 +310,6 @@ fn resumes_to_the_bit(dir: &Path, text: &str) -> std::path::PathBuf {
     let checkpoint = first.with_extension("ckpt.h5");
     run_to(&scene, &second, 60, Some(&checkpoint));
 
-    let read = |path: &Path, name: &str| -> Vec<f64> {
-        hdf5::File::open(path)
-            .expect("reopens")
-            .dataset(name)
-            .expect(name)
-            .read_raw()
-            .expect("values")
-    };
     // The CPU step is deterministic (no reduction feeds back into the state), so the fluid and
     // the bodies after 30 + 30 steps must equal those after 60 steps bit for bit.
     let u_whole = read(&whole, "fields/step_00000060/velocity");
@@ -381,14 +383,6 @@ fn an_in_place_run_resumed_from_an_odd_step_ends_where_the_two_lattice_run_ends(
     run_to(&one, &first, 31, None);
     let resumed = dir.path().join("resumed.h5");
     run_to(&one, &resumed, 62, Some(&first.with_extension("ckpt.h5")));
-    let read = |path: &Path, name: &str| -> Vec<f64> {
-        hdf5::File::open(path)
-            .expect("reopens")
-            .dataset(name)
-            .expect(name)
-            .read_raw()
-            .expect("values")
-    };
     for name in [
         "fields/step_00000062/velocity",
         "fields/step_00000062/density",
