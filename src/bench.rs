@@ -10,9 +10,10 @@
 //! population lattices need within what this process may still allocate.
 
 use crate::fluid::cpu::CpuFluid;
-use crate::fluid::gpu::{GpuDevice, GpuFluid};
+use crate::fluid::gpu::{GpuDevice, GpuFluid, Storage};
 use crate::fluid::{Collision, FluidError, FluidSetup, FluidSolver, Grid, Relaxation};
 use crate::lattice::Q;
+use crate::scene::plan::Precision;
 use std::time::Instant;
 
 /// Smallest grid edge measured: a smaller box times start-up and wrap-around, not the bulk step.
@@ -81,7 +82,7 @@ pub fn check_grid(backend: BenchBackend, size: [usize; 3]) -> Result<(), BenchEr
 pub enum BenchBackend {
     CpuF32,
     CpuF64,
-    /// The CPU backend with one lattice streamed in place (its cell-at-a-time kernel).
+    /// The CPU backend with one lattice streamed in place (its row-at-a-time reference kernel).
     CpuF32InPlace,
     CpuF64InPlace,
     /// The wgpu backend (f32) on the adapter [`GpuDevice::open`] picks.
@@ -155,27 +156,25 @@ impl BenchBackend {
         )
     }
 
-    pub fn precision(&self) -> &'static str {
+    /// The precision the populations are stored in (collided in f32 on the GPU).
+    pub fn stored(&self) -> Precision {
         match self {
             BenchBackend::CpuF32
             | BenchBackend::CpuF32InPlace
             | BenchBackend::Gpu
-            | BenchBackend::GpuInPlace => "f32",
-            BenchBackend::CpuF64 | BenchBackend::CpuF64InPlace => "f64",
-            BenchBackend::GpuF16 | BenchBackend::GpuF16InPlace => "f16",
+            | BenchBackend::GpuInPlace => Precision::F32,
+            BenchBackend::CpuF64 | BenchBackend::CpuF64InPlace => Precision::F64,
+            BenchBackend::GpuF16 | BenchBackend::GpuF16InPlace => Precision::F16,
         }
+    }
+
+    pub fn precision(&self) -> &'static str {
+        self.stored().name()
     }
 
     /// Bytes of one stored population value.
     pub fn value_bytes(&self) -> usize {
-        match self {
-            BenchBackend::CpuF32
-            | BenchBackend::CpuF32InPlace
-            | BenchBackend::Gpu
-            | BenchBackend::GpuInPlace => 4,
-            BenchBackend::CpuF64 | BenchBackend::CpuF64InPlace => 8,
-            BenchBackend::GpuF16 | BenchBackend::GpuF16InPlace => 2,
-        }
+        self.stored().bytes()
     }
 
     /// How the backend moves the populations.
@@ -314,14 +313,13 @@ impl Runner {
             BenchBackend::CpuF64 | BenchBackend::CpuF64InPlace => Runner::Cpu(Box::new(
                 CpuFluid::<f64>::with_streaming(setup, backend.streaming())?,
             )),
-            BenchBackend::Gpu => {
-                Runner::Gpu(Box::new(GpuFluid::with_device(GpuDevice::open()?, setup)?))
-            }
-            BenchBackend::GpuF16 | BenchBackend::GpuInPlace | BenchBackend::GpuF16InPlace => {
-                let storage = if backend.value_bytes() == 2 {
-                    crate::fluid::gpu::Storage::F16
-                } else {
-                    crate::fluid::gpu::Storage::F32
+            BenchBackend::Gpu
+            | BenchBackend::GpuF16
+            | BenchBackend::GpuInPlace
+            | BenchBackend::GpuF16InPlace => {
+                let storage = match backend.stored() {
+                    Precision::F16 => Storage::F16,
+                    _ => Storage::F32,
                 };
                 Runner::Gpu(Box::new(GpuFluid::with_layout(
                     GpuDevice::open()?,
@@ -557,7 +555,7 @@ pub fn measure_scene(
     warmup: u64,
     fluid_seconds: f64,
 ) -> Result<SceneBenchRow, BenchError> {
-    use crate::scene::plan::{BackendChoice, Precision};
+    use crate::scene::plan::BackendChoice;
     let scene = plan.name.clone();
     let size = [
         plan.layout.grid.nx,
@@ -573,29 +571,13 @@ pub fn measure_scene(
             "timed steps {steps} and warm-up steps {warmup} must lie in 1..={MAX_SCENE_STEPS} and 0..={MAX_SCENE_STEPS}"
         )));
     }
-    let choice = match backend {
-        BenchBackend::CpuF32 | BenchBackend::CpuF32InPlace => {
-            plan.precision = Some(Precision::F32);
-            BackendChoice::Cpu
-        }
-        BenchBackend::CpuF64 | BenchBackend::CpuF64InPlace => {
-            plan.precision = Some(Precision::F64);
-            BackendChoice::Cpu
-        }
-        BenchBackend::Gpu => {
-            plan.precision = Some(Precision::F32);
-            BackendChoice::Gpu
-        }
-        BenchBackend::GpuF16 | BenchBackend::GpuInPlace | BenchBackend::GpuF16InPlace => {
-            plan.precision = Some(if backend.value_bytes() == 2 {
-                Precision::F16
-            } else {
-                Precision::F32
-            });
-            BackendChoice::Gpu
-        }
+    let choice = if backend.is_gpu() {
+        BackendChoice::Gpu
+    } else {
+        BackendChoice::Cpu
     };
-    // The backend's word decides the streaming, as it decides the precision.
+    // The backend's word decides the precision and the streaming.
+    plan.precision = Some(backend.stored());
     plan.streaming = backend.streaming();
     let collision = plan.collision;
     // The scene was checked for memory on its own backend.

@@ -331,7 +331,6 @@ fn load(scene: &Option<PathBuf>) -> Result<SceneSource> {
 /// precision (the adapter's own limits are checked when the run opens it). `None` for a run that
 /// may be on the CPU.
 fn device_line(plan: &ciliasim::scene::Plan) -> Option<String> {
-    use ciliasim::fluid::gpu::Streaming;
     use ciliasim::scene::plan::{BackendChoice, Precision};
     if plan.backend != BackendChoice::Gpu && !plan.gpu_only() {
         return None;
@@ -342,10 +341,7 @@ fn device_line(plan: &ciliasim::scene::Plan) -> Option<String> {
         _ => (4, "f32"),
     };
     let copies = plan.streaming.copies();
-    let lattices = match plan.streaming {
-        Streaming::TwoLattices => "two lattices",
-        Streaming::InPlace => "one lattice streamed in place",
-    };
+    let lattices = plan.streaming.words();
     let bytes = copies * ciliasim::lattice::Q as u64 * cells * value;
     Some(format!(
         "populations {} MiB ({lattices} of {kind} values, {cells} cells); the adapter's \

@@ -222,13 +222,9 @@ impl MemoryEstimate {
             .saturating_add(self.bodies)
     }
 
-    /// The fluid of `cells` lattice cells stored at `value_bytes` per population, with its fields
-    /// on the host when the run `reads_fields`.
-    pub fn fluid(cells: u64, value_bytes: u64, reads_fields: bool) -> Self {
-        Self::fluid_in(cells, value_bytes, 2, reads_fields)
-    }
-
-    /// [`MemoryEstimate::fluid`] with `lattices` population lattices (1 streamed in place).
+    /// The fluid of `cells` lattice cells stored at `value_bytes` per population in `lattices`
+    /// population lattices (2, or 1 streamed in place), with its fields on the host when the run
+    /// `reads_fields`.
     pub fn fluid_in(cells: u64, value_bytes: u64, lattices: u64, reads_fields: bool) -> Self {
         let fields = if reads_fields {
             FIELD_BYTES_PER_CELL
@@ -367,7 +363,7 @@ mod tests {
 
     #[test]
     fn a_memory_estimate_saturates_instead_of_wrapping() {
-        let m = MemoryEstimate::fluid(u64::MAX / 3, 8, true).with_bodies(u64::MAX, u64::MAX);
+        let m = MemoryEstimate::fluid_in(u64::MAX / 3, 8, 2, true).with_bodies(u64::MAX, u64::MAX);
         assert_eq!(m.total(), u64::MAX);
     }
 

@@ -3,9 +3,9 @@
 //! arrangements a lattice alternates between: aligned, f*_i(x) at (x, i), and swapped, f*_i(x) at
 //! (x + c_i, opposite(i)).
 //!
-//! Written for clarity rather than speed: a cell at a time, with the scalar operators of
-//! `collide` and the per-cell noise of `fluctuations::add_noise`, which the chunked two-lattice
-//! kernel matches to the bit (`tests/fluid_cpu_fast_path.rs`). So a run in place gives the
+//! Written for clarity rather than speed: a row at a time, each cell collided alone with the
+//! scalar operators of `collide` and the per-cell noise of `fluctuations::add_noise`, which the
+//! chunked two-lattice kernel matches to the bit (`tests/fluid_cpu_fast_path.rs`). So a run in place gives the
 //! two-lattice run's values to the bit (`tests/fluid_in_place.rs`), in half the memory.
 
 use super::collide::collide;

@@ -331,10 +331,7 @@ impl<T: Real> CpuFluid<T> {
 
 impl<T: Real> FluidSolver for CpuFluid<T> {
     fn describe(&self) -> String {
-        let lattices = match self.streaming {
-            Streaming::TwoLattices => "",
-            Streaming::InPlace => ", one lattice streamed in place",
-        };
+        let lattices = self.streaming.described();
         format!(
             "cpu ({}{lattices}, {} threads)",
             T::NAME,

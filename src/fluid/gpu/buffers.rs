@@ -67,11 +67,19 @@ impl Streaming {
         }
     }
 
-    /// The scene's word for it (`fluid.streaming`).
-    pub fn name(self) -> &'static str {
+    /// The lattices in words, for `check` and the backends' descriptions.
+    pub fn words(self) -> &'static str {
         match self {
-            Streaming::TwoLattices => "two-lattices",
-            Streaming::InPlace => "in-place",
+            Streaming::TwoLattices => "two lattices",
+            Streaming::InPlace => "one lattice streamed in place",
+        }
+    }
+
+    /// What a backend's description adds: nothing for the usual two lattices.
+    pub fn described(self) -> String {
+        match self {
+            Streaming::TwoLattices => String::new(),
+            Streaming::InPlace => format!(", {}", self.words()),
         }
     }
 

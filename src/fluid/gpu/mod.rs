@@ -770,10 +770,7 @@ impl FluidSolver for GpuFluid {
             Storage::F32 => "f32",
             Storage::F16 => "16-bit storage, f32 arithmetic",
         };
-        let lattices = match self.layout.streaming {
-            Streaming::TwoLattices => "",
-            Streaming::InPlace => ", one lattice streamed in place",
-        };
+        let lattices = self.layout.streaming.described();
         format!("gpu ({kept}{lattices}, {})", self.gpu.adapter())
     }
 
