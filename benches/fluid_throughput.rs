@@ -5,9 +5,17 @@
 //! `CILIASIM_BENCH_TABLE=1 cargo bench --bench fluid_throughput` prints instead the table of
 //! `ciliasim::bench::run` (64^3, 96^3, 140^3; MLUPS and GB/s), the numbers the README quotes.
 //! Without an adapter the GPU rows are skipped with a printed reason.
+//!
+//! The `stores` groups time the CPU kernel at 192^3 (BGK, 2.1 GB of f64 lattices, past the
+//! caches) with cached against non-temporal stores, the choice `Stores` documents; filter with
+//! `cargo bench --bench fluid_throughput -- stores`.
 
 use ciliasim::bench::{self, BenchBackend, BenchConfig, BenchRow};
-use ciliasim::fluid::cpu::CpuFluid;
+use ciliasim::fluid::cpu::aligned::AlignedBuf;
+use ciliasim::fluid::cpu::stream_collide::{Stores, stream_collide_storing, uses_streaming_stores};
+use ciliasim::fluid::cpu::{CpuFluid, Real};
+use ciliasim::fluid::{Grid, Relaxation};
+use ciliasim::lattice::{Q, W};
 use ciliasim::fluid::gpu::{GpuDevice, GpuFluid};
 use ciliasim::fluid::{Collision, FluidSolver};
 use criterion::{BenchmarkId, Criterion, Throughput};
@@ -78,6 +86,57 @@ fn fluid_throughput(c: &mut Criterion) {
     }
 }
 
+/// One BGK step of the chunked kernel at 192^3 in precision `T` with each kind of store, from a
+/// lattice at rest with a small perturbation into a second one (both on cache lines, so that the
+/// non-temporal path really runs: checked before timing).
+fn stores<T: Real>(c: &mut Criterion) {
+    let n = 192;
+    let grid = Grid {
+        nx: n,
+        ny: n,
+        nz: n,
+    };
+    let cells = grid.cells();
+    let solid = vec![false; cells];
+    let mut src = AlignedBuf::<T>::zeroed(Q * cells);
+    for (k, v) in src.iter_mut().enumerate() {
+        *v = T::of(W[k / cells] * 1e-3 * ((k % 7) as f64 - 3.0));
+    }
+    let mut dst = AlignedBuf::<T>::zeroed(Q * cells);
+    let relax = Relaxation::TwoRate {
+        omega_plus: 1.25,
+        omega_minus: 1.25,
+    };
+    let mut group = c.benchmark_group(format!("stores/cpu-{}", T::NAME));
+    group
+        .sample_size(10)
+        .measurement_time(Duration::from_secs(6))
+        .warm_up_time(Duration::from_secs(1))
+        .throughput(Throughput::Elements(cells as u64));
+    for (name, kind) in [("cached", Stores::Cached), ("streaming", Stores::Streaming)] {
+        assert_eq!(
+            uses_streaming_stores(&grid, &dst, kind),
+            kind == Stores::Streaming,
+            "the 192^3 lattices should take the non-temporal path exactly when asked"
+        );
+        group.bench_function(BenchmarkId::new(name, "192^3"), |b| {
+            b.iter(|| {
+                stream_collide_storing(
+                    &grid,
+                    &solid,
+                    &src,
+                    &mut dst,
+                    &relax,
+                    T::of(1.0),
+                    [T::of(0.0); 3],
+                    kind,
+                )
+            })
+        });
+    }
+    group.finish();
+}
+
 fn table() {
     let mut cfg = BenchConfig::default();
     if !gpu_available() {
@@ -108,5 +167,7 @@ fn main() {
     }
     let mut c = Criterion::default().configure_from_args();
     fluid_throughput(&mut c);
+    stores::<f32>(&mut c);
+    stores::<f64>(&mut c);
     c.final_summary();
 }

@@ -1,6 +1,7 @@
 //! A zeroed buffer of lattice values whose first element lies on a 64-byte cache line, so that
-//! `stream_collide` can write whole lines with non-temporal stores (see its `store`). A `Vec`
-//! guarantees only the alignment of its element type.
+//! each 64-byte chunk run of `stream_collide` is one whole line, which it can also write with
+//! non-temporal stores when asked (see its `Stores`). A `Vec` guarantees only the alignment of its
+//! element type.
 //!
 //! Buffers of [`HUGE_PAGE_MIN_BYTES`] or more start on a 2 MiB boundary and, on Linux, ask the
 //! kernel for transparent huge pages before any page is touched (most systems grant them only on

@@ -166,7 +166,7 @@ pub struct CpuFluid<T: Real> {
     rho0: f64,
     body_force: [f64; 3],
     /// Post-collision deviations of the current step (structure-of-arrays).
-    /// Both lattices start on a cache line, for the non-temporal stores of `stream_collide`.
+    /// Both lattices start on a cache line, so that a chunk's runs are whole lines.
     current: AlignedBuf<T>,
     /// The other half of the ping-pong pair (empty when streaming in place).
     next: AlignedBuf<T>,

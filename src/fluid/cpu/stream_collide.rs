@@ -26,18 +26,22 @@ use crate::lattice::{C, Q};
 use rayon::prelude::*;
 
 /// How `stream_collide` writes the destination lattice; the values stored are the same either way.
+///
+/// Cached stores are the default everywhere. Non-temporal stores skip the read of each line that
+/// a cached store makes first (write-allocate), which gained 3-15 % in f32 on lattices of 1 GB and
+/// more on an Intel core with AVX-512, but halved the rate on the 2-core AMD EPYC (Zen 3, KVM) of
+/// the README's later measurements, at every size and in both precisions (192^3 f32 BGK: 132
+/// MLUPS cached, 67 streaming); `benches/fluid_throughput.rs` times both on the machine at hand.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum Stores {
-    /// Non-temporal stores where [`STREAMING_STORE_MIN_BYTES`] and the layout allow them.
-    #[default]
-    Auto,
     /// Ordinary cached stores everywhere.
+    #[default]
     Cached,
-    /// Non-temporal stores wherever the layout allows them, whatever the lattice's size.
+    /// Non-temporal stores wherever the layout allows them.
     Streaming,
 }
 
-/// Streams and collides every fluid cell of `src` into `dst`, storing as [`Stores::Auto`] says.
+/// Streams and collides every fluid cell of `src` into `dst`, with cached stores.
 pub fn stream_collide<T: Real>(
     grid: &Grid,
     solid: &[bool],
@@ -47,7 +51,7 @@ pub fn stream_collide<T: Real>(
     rho0: T,
     force: [T; 3],
 ) {
-    stream_collide_storing(grid, solid, src, dst, relax, rho0, force, Stores::Auto);
+    stream_collide_storing(grid, solid, src, dst, relax, rho0, force, Stores::Cached);
 }
 
 /// [`stream_collide`] with the choice of stores made by the caller (benchmarks and the test that
@@ -102,7 +106,7 @@ pub fn stream_collide_with_noise<T: Real>(
         relax,
         rho0,
         force,
-        Stores::Auto,
+        Stores::Cached,
         noise,
     );
 }
@@ -323,30 +327,13 @@ fn stream_collide_chunked<T: Real, K: ChunkCollision<T>, const L: usize>(
     });
 }
 
-/// Lattices of at least this many bytes (source and destination together) are written with
-/// non-temporal stores. A cached store first reads the line it writes (write-allocate), so a cell
-/// update moves 3 x 19 values instead of 2 x 19; a non-temporal store writes whole lines to memory
-/// without reading them, but leaves nothing in the caches for the next step's loads, which loses
-/// on lattices the caches hold (caches absorbed up to about 200 MB on the 2-core reference
-/// machine). Measured there, alternating, best of 8 steps (BGK): at 96^3 f32 (134 MB) streaming
-/// stores lost 8-27 %, at 128^3 (318 MB) they were level in f32 and 10 % slower in f64, and from
-/// 192^3 f32 (1.1 GB) on they gain 3-15 % in f32 and are mixed in f64 (README, Throughput).
-pub const STREAMING_STORE_MIN_BYTES: u64 = 512 << 20;
-
 /// Whether this step writes its full chunks with non-temporal stores: on x86-64, when `stores`
-/// asks for them (for `Auto`, a lattice of [`STREAMING_STORE_MIN_BYTES`] or more) and every
-/// chunk's 19 destination runs start on a cache line: the buffer does (the CPU backend's
-/// `AlignedBuf`), and both the lattice size and the row length are multiples of the chunk width
-/// `L` (64 bytes of values). Otherwise every store is an ordinary one; the values stored are the
-/// same either way.
+/// asks for them and every chunk's 19 destination runs start on a cache line: the buffer does
+/// (the CPU backend's `AlignedBuf`), and both the lattice size and the row length are multiples of
+/// the chunk width `L` (64 bytes of values). Otherwise every store is an ordinary one; the values
+/// stored are the same either way.
 fn streaming_stores<T, const L: usize>(grid: &Grid, dst: &[T], stores: Stores) -> bool {
-    let bytes = 2 * std::mem::size_of_val(dst) as u64;
-    let wanted = match stores {
-        Stores::Auto => bytes >= STREAMING_STORE_MIN_BYTES,
-        Stores::Cached => false,
-        Stores::Streaming => true,
-    };
-    wanted
+    stores == Stores::Streaming
         && cfg!(target_arch = "x86_64")
         && L * std::mem::size_of::<T>() == 64
         && (dst.as_ptr() as usize).is_multiple_of(64)
