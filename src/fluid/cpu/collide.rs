@@ -104,6 +104,18 @@ pub fn collide<T: Real>(g: &mut [T; Q], relax: &Relaxation, rho0: T, force: [T; 
 }
 
 /// BGK / TRT with the Guo force split into its even and odd parts, each scaled by (1 - omega/2).
+///
+/// For a pair of opposite directions i, o with weight w and c_i . u = cu, the equilibria's even
+/// and odd parts are e+ = w (a + 4.5 rho cu^2) with a = drho - 1.5 rho u . u, and e- = 3 w rho cu;
+/// the relaxation -omega+ (g+ - e+) is formed as omega+ e+ - (omega+ / 2)(g_i + g_o), and the same
+/// for the odd part, so that what does not depend on the direction is formed once a cell for each
+/// of the two weights ([`TwoRateWeight`]):
+///   even = base + cu (quad cu + 9 (1 - omega+/2) w c_i . F) - (omega+ / 2)(g_i + g_o),
+///   odd = lin cu + 3 (1 - omega-/2) w c_i . F - (omega- / 2)(g_i - g_o),
+/// with base = omega+ w a + (1 - omega+/2) w (-3 u . F), quad = omega+ w 4.5 rho and
+/// lin = omega- w 3 rho. The lanes of `collide_lanes.rs` do the same operations in the same order;
+/// the WGSL kernel keeps the form -omega+ (g+ - e+), equal up to rounding
+/// (tests/gpu_kernel_parity.rs), since on a GPU the step waits on memory, not on arithmetic.
 #[inline(always)]
 pub fn collide_two_rate<T: Real>(g: &mut [T; Q], wp: T, wm: T, rho0: T, force: [T; 3]) {
     let half = T::of(0.5);
@@ -116,39 +128,108 @@ pub fn collide_two_rate<T: Real>(g: &mut [T; Q], wp: T, wm: T, rho0: T, force: [
     ];
     let uu = u[0] * u[0] + u[1] * u[1] + u[2] * u[2];
     let uf = u[0] * force[0] + u[1] * force[1] + u[2] * force[2];
-    let fp = T::one() - half * wp;
-    let fm = T::one() - half * wm;
+    let rates = TwoRateRates::new(wp, wm);
 
     // Without a body force the source terms are zeros, and are left out: adding them would change
     // no value but the sign of a zero.
     let forced = is_forced(force);
+    let a = drho + rho * (T::of(-1.5) * uu);
+    let suf = T::of(-3.0) * uf;
     let w0 = T::of(W[0]);
-    g[0] = g[0] - wp * (g[0] - w0 * (drho + rho * (T::of(-1.5) * uu)));
+    g[0] = g[0] - wp * (g[0] - w0 * a);
     if forced {
-        g[0] = g[0] + fp * w0 * (T::of(-3.0) * uf);
+        g[0] = g[0] + rates.fp * w0 * suf;
     }
 
     let mut i = 1;
     while i < Q {
         let o = OPPOSITE[i];
-        let w = T::of(W[i]);
+        let c = TwoRateWeight::new(&rates, T::of(W[i]), a, rho, suf, forced);
+        let source = TwoRateSource::new(&rates, T::of(W[i]), dot_c(i, force));
         let cu = dot_c(i, u);
-        let cf = dot_c(i, force);
-        let gp = half * (g[i] + g[o]);
-        let gm = half * (g[i] - g[o]);
-        // The even and odd parts of the pair's equilibria, formed directly: e_i and e_o differ
-        // only in the sign of c_i . u.
-        let ep = w * (drho + rho * (T::of(4.5) * cu * cu - T::of(1.5) * uu));
-        let em = w * rho * T::of(3.0) * cu;
-        let mut even = -wp * (gp - ep);
-        let mut odd = -wm * (gm - em);
+        let s = g[i] + g[o];
+        let d = g[i] - g[o];
+        let mut even = c.quad * cu;
+        let mut odd = c.lin * cu;
         if forced {
-            even = even + fp * w * (T::of(-3.0) * uf + T::of(9.0) * cu * cf);
-            odd = odd + fm * w * T::of(3.0) * cf;
+            even = even + source.even;
+            odd = odd + source.odd;
         }
+        let even = c.base + cu * even - rates.hp * s;
+        let odd = odd - rates.hm * d;
         g[i] = g[i] + even + odd;
         g[o] = g[o] + even - odd;
         i += 2;
+    }
+}
+
+/// The rates of a two-rate collision as its pairs use them: omega / 2 and 1 - omega / 2 of the
+/// even (p) and odd (m) parts.
+#[derive(Clone, Copy)]
+pub(crate) struct TwoRateRates<T> {
+    pub wp: T,
+    pub wm: T,
+    pub hp: T,
+    pub hm: T,
+    pub fp: T,
+    pub fm: T,
+}
+
+impl<T: Real> TwoRateRates<T> {
+    #[inline(always)]
+    pub fn new(wp: T, wm: T) -> Self {
+        let half = T::of(0.5);
+        let (hp, hm) = (half * wp, half * wm);
+        TwoRateRates {
+            wp,
+            wm,
+            hp,
+            hm,
+            fp: T::one() - hp,
+            fm: T::one() - hm,
+        }
+    }
+}
+
+/// What the pairs of one weight w share in a cell (see [`collide_two_rate`]).
+#[derive(Clone, Copy)]
+pub(crate) struct TwoRateWeight<T> {
+    pub base: T,
+    pub quad: T,
+    pub lin: T,
+}
+
+impl<T: Real> TwoRateWeight<T> {
+    /// From the cell's a = drho - 1.5 rho u . u, rho and -3 u . F (`suf`, used when `forced`).
+    #[inline(always)]
+    pub fn new(r: &TwoRateRates<T>, w: T, a: T, rho: T, suf: T, forced: bool) -> Self {
+        let mut base = (r.wp * w) * a;
+        if forced {
+            base = base + (r.fp * w) * suf;
+        }
+        TwoRateWeight {
+            base,
+            quad: (r.wp * w) * (T::of(4.5) * rho),
+            lin: (r.wm * w) * (T::of(3.0) * rho),
+        }
+    }
+}
+
+/// The force's constant terms of one pair: 9 (1 - omega+/2) w c_i . F, the factor of cu in the
+/// even part, and 3 (1 - omega-/2) w c_i . F in the odd part.
+#[derive(Clone, Copy)]
+pub(crate) struct TwoRateSource<T> {
+    pub even: T,
+    pub odd: T,
+}
+
+impl<T: Real> TwoRateSource<T> {
+    #[inline(always)]
+    pub fn new(r: &TwoRateRates<T>, w: T, cf: T) -> Self {
+        TwoRateSource {
+            even: ((T::of(9.0) * r.fp) * w) * cf,
+            odd: ((T::of(3.0) * r.fm) * w) * cf,
+        }
     }
 }
 

@@ -10,7 +10,7 @@
 //! the test tests/fluid_cpu_fast_path.rs compares the two.
 
 use super::Real;
-use super::collide::mrt_equilibrium_moments;
+use super::collide::{TwoRateRates, TwoRateSource, TwoRateWeight, mrt_equilibrium_moments};
 use crate::lattice::{C, CC, MOMENTS, MRT_BASIS, MRT_NORMS, MRT_ODD, OPPOSITE, Q, W};
 
 /// One value per lane.
@@ -79,7 +79,8 @@ fn velocity<T: Real, const L: usize>(
 }
 
 /// Twin of `collide::collide_two_rate` (BGK / TRT with the Guo force); `FORCED` false is its
-/// branch for a zero force, which leaves the source terms out.
+/// branch for a zero force, which leaves the source terms out. What the pairs of one weight share
+/// is formed once a lane for each of the two weights, as the scalar form forms it per pair.
 #[inline(always)]
 fn collide_two_rate<T: Real, const L: usize, const FORCED: bool>(
     g: &mut Chunk<T, L>,
@@ -88,41 +89,59 @@ fn collide_two_rate<T: Real, const L: usize, const FORCED: bool>(
     rho0: T,
     force: [T; 3],
 ) {
-    let half = T::of(0.5);
     let (drho, j) = moments(g);
     let rho = lanes::<T, L>(|l| rho0 + drho[l]);
     let u = velocity(&j, &rho, force);
     let uu = lanes::<T, L>(|l| u[0][l] * u[0][l] + u[1][l] * u[1][l] + u[2][l] * u[2][l]);
     let uf = lanes::<T, L>(|l| u[0][l] * force[0] + u[1][l] * force[1] + u[2][l] * force[2]);
-    let fp = T::one() - half * wp;
-    let fm = T::one() - half * wm;
+    let rates = TwoRateRates::new(wp, wm);
+    let a = lanes::<T, L>(|l| drho[l] + rho[l] * (T::of(-1.5) * uu[l]));
+    let suf = lanes::<T, L>(|l| T::of(-3.0) * uf[l]);
 
     let w0 = T::of(W[0]);
     for l in 0..L {
-        let relaxed = g[0][l] - wp * (g[0][l] - w0 * (drho[l] + rho[l] * (T::of(-1.5) * uu[l])));
+        let relaxed = g[0][l] - wp * (g[0][l] - w0 * a[l]);
         g[0][l] = if FORCED {
-            relaxed + fp * w0 * (T::of(-3.0) * uf[l])
+            relaxed + rates.fp * w0 * suf[l]
         } else {
             relaxed
         };
     }
 
+    // The two weights of the moving directions: 1/18 along the axes, 1/36 along the diagonals.
+    const AXIS: usize = 1;
+    const DIAGONAL: usize = 7;
+    const { assert!(W[AXIS] != W[DIAGONAL] && C[DIAGONAL][0] != 0 && C[DIAGONAL][1] != 0) };
+    let shared = [AXIS, DIAGONAL].map(|k| {
+        let w = T::of(W[k]);
+        let mut base = [T::zero(); L];
+        let mut quad = [T::zero(); L];
+        let mut lin = [T::zero(); L];
+        for l in 0..L {
+            let c = TwoRateWeight::new(&rates, w, a[l], rho[l], suf[l], FORCED);
+            base[l] = c.base;
+            quad[l] = c.quad;
+            lin[l] = c.lin;
+        }
+        (base, quad, lin)
+    });
+
     each!(i in [1, 3, 5, 7, 9, 11, 13, 15, 17] {
         let o = OPPOSITE[i];
-        let w = T::of(W[i]);
-        let cf = dot_c_uniform(i, force);
+        let (base, quad, lin) = &shared[usize::from(W[i] == W[DIAGONAL])];
+        let source = TwoRateSource::new(&rates, T::of(W[i]), dot_c_uniform(i, force));
         for l in 0..L {
             let cu = dot_c(i, &u, l);
-            let gp = half * (g[i][l] + g[o][l]);
-            let gm = half * (g[i][l] - g[o][l]);
-            let ep = w * (drho[l] + rho[l] * (T::of(4.5) * cu * cu - T::of(1.5) * uu[l]));
-            let em = w * rho[l] * T::of(3.0) * cu;
-            let mut even = -wp * (gp - ep);
-            let mut odd = -wm * (gm - em);
+            let s = g[i][l] + g[o][l];
+            let d = g[i][l] - g[o][l];
+            let mut even = quad[l] * cu;
+            let mut odd = lin[l] * cu;
             if FORCED {
-                even = even + fp * w * (T::of(-3.0) * uf[l] + T::of(9.0) * cu * cf);
-                odd = odd + fm * w * T::of(3.0) * cf;
+                even = even + source.even;
+                odd = odd + source.odd;
             }
+            let even = base[l] + cu * even - rates.hp * s;
+            let odd = odd - rates.hm * d;
             g[i][l] = g[i][l] + even + odd;
             g[o][l] = g[o][l] + even - odd;
         }
