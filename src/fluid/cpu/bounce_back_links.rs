@@ -31,14 +31,27 @@ use crate::fluid::{Grid, Link, LinkForce, NO_UPSTREAM};
 use crate::lattice::{C, OPPOSITE, Q, W};
 use rayon::prelude::*;
 
+/// The density deviation of `cell`, the sum of its 19 populations `read(i, cell)` in direction
+/// order.
+#[inline(always)]
+fn density_deviation<T: Real>(read: impl Fn(usize, u32) -> T, cell: u32) -> T {
+    let mut drho = T::zero();
+    for d in 0..Q {
+        drho = drho + read(d, cell);
+    }
+    drho
+}
+
 /// The reflected population of one link and its momentum-exchange force, from the populations
 /// `read(i, cell)` of the post-collision lattice. `upstream_fluid` says whether the link's upstream
-/// cell may be used.
+/// cell may be used; `drho` gives the density deviation of the link's cell
+/// ([`density_deviation`]), asked for only when the wall moves along c_i.
 #[inline(always)]
 fn reflect<T: Real>(
     link: &Link,
     upstream_fluid: bool,
     read: impl Fn(usize, u32) -> T,
+    drho: impl FnOnce() -> T,
     rho0: T,
 ) -> (T, LinkForce) {
     let c = link.cell;
@@ -51,15 +64,7 @@ fn reflect<T: Real>(
     // The density enters only the moving-wall term. A wall at rest along c_i (every fixed wall
     // at rest) skips its 19 scattered loads: the term is then an exact zero, which leaves the
     // reflected value as it was (x - 0 = x).
-    let rho = if cu == T::zero() {
-        rho0
-    } else {
-        let mut drho = T::zero();
-        for d in 0..Q {
-            drho = drho + read(d, c);
-        }
-        rho0 + drho
-    };
+    let rho = if cu == T::zero() { rho0 } else { rho0 + drho() };
     let w = T::of(W[i]);
     let q = T::of(link.q as f64);
     let half = T::of(0.5);
@@ -120,7 +125,8 @@ pub fn bounce_back_links<T: Real, S: Slots>(
             // and writes never alias. Indices were range-checked when the links were.
             let read = |i: usize, cell: u32| unsafe { *ptr.get().add(slots.at(i, cell as usize)) };
             let upstream_fluid = link.upstream != NO_UPSTREAM && !solid[link.upstream as usize];
-            let (reflected, f) = reflect(link, upstream_fluid, read, rho0);
+            let drho = || density_deviation(read, link.cell);
+            let (reflected, f) = reflect(link, upstream_fluid, read, drho, rho0);
             let k = OPPOSITE[link.dir as usize];
             // SAFETY: see above; the target slot is owned by this link alone.
             unsafe { *ptr.get().add(slots.at(k, link.target as usize)) = reflected };
@@ -148,10 +154,15 @@ pub fn bounce_back_moving_links<T: Real, S: Slots>(
         let g: &[T] = g;
         let read = |i: usize, cell: u32| g[slots.at(i, cell as usize)];
         links
-            .par_iter()
-            .zip(reflected.par_iter_mut().zip(forces.par_iter_mut()))
-            .for_each(|(link, (r, f))| {
-                (*r, *f) = reflect(link, link.upstream != NO_UPSTREAM, read, rho0);
+            .par_chunks(DENSITY_RUN)
+            .zip(reflected.par_chunks_mut(DENSITY_RUN))
+            .zip(forces.par_chunks_mut(DENSITY_RUN))
+            .for_each(|((links, reflected), forces)| {
+                let mut known = RecentDensities::new();
+                for ((link, r), f) in links.iter().zip(reflected).zip(forces) {
+                    let drho = || known.of(link.cell, || density_deviation(read, link.cell));
+                    (*r, *f) = reflect(link, link.upstream != NO_UPSTREAM, read, drho, rho0);
+                }
             });
     }
     // Stored in parallel as well (serially, the scattered stores of the 16 x 16 array's 848,000
@@ -171,4 +182,138 @@ pub fn bounce_back_moving_links<T: Real, S: Slots>(
                     .add(slots.at(OPPOSITE[link.dir as usize], link.target as usize)) = *r
             };
         });
+}
+
+/// Moving links per task of the reflection phase; each task keeps its own [`RecentDensities`].
+const DENSITY_RUN: usize = 2048;
+
+/// The density deviations of the cells most recently asked for, in a direct-mapped table of
+/// [`DENSITY_SLOTS`] entries keyed by cell: a cell beside a moving surface has several
+/// links, mostly close together in the list (it follows the surface's triangles), and each would
+/// otherwise load the cell's 19 populations from 19 arrays again. A value found here is the one
+/// the sum gave for that cell, so the result is the same to the bit.
+struct RecentDensities<T> {
+    cells: [u32; DENSITY_SLOTS],
+    drho: [T; DENSITY_SLOTS],
+}
+
+/// Entries of [`RecentDensities`].
+const DENSITY_SLOTS: usize = 64;
+
+impl<T: Real> RecentDensities<T> {
+    fn new() -> Self {
+        RecentDensities {
+            // No link has cell u32::MAX: a grid of 2^32 cells is far past what the memory
+            // check admits.
+            cells: [u32::MAX; DENSITY_SLOTS],
+            drho: [T::zero(); DENSITY_SLOTS],
+        }
+    }
+
+    /// The density deviation of `cell`, from the table or else from `sum` (then kept).
+    #[inline(always)]
+    fn of(&mut self, cell: u32, sum: impl FnOnce() -> T) -> T {
+        let k = cell as usize % DENSITY_SLOTS;
+        if self.cells[k] != cell {
+            self.cells[k] = cell;
+            self.drho[k] = sum();
+        }
+        self.drho[k]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fluid::boundary::MovingLinkChecker;
+    use crate::fluid::cpu::in_place::Aligned;
+
+    /// A small deterministic generator (64-bit LCG), uniform in [0, 1).
+    struct Rng(u64);
+
+    impl Rng {
+        fn uniform(&mut self) -> f64 {
+            self.0 = self
+                .0
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (self.0 >> 11) as f64 / (1u64 << 53) as f64
+        }
+    }
+
+    /// The moving links with the densities of recent cells reused give, to the bit, the lattice
+    /// and forces of every link summing its own cell's density: with densities kept and found,
+    /// and with cells that evict each other from the table. Every wall moves, so every link needs
+    /// the density, and the lattice is random, so a density taken from another cell changes the
+    /// reflected value.
+    #[test]
+    fn reused_densities_give_each_link_its_own_cells_density() {
+        let grid = Grid::new(16, 12, 20);
+        let n = grid.cells();
+        let mut rng = Rng(7);
+        let g0: Vec<f64> = (0..Q * n).map(|_| 0.02 * (rng.uniform() - 0.5)).collect();
+        // Groups of three cells, 64 apart, so that all three share one slot of the table: each
+        // group's links go direction by direction through its cells, and every lookup after the
+        // first evicts the one before, while the groups of cells that do not collide
+        // (`spread` 1) find the densities of their earlier links kept.
+        let mut used = vec![false; n];
+        let mut links = Vec::new();
+        for k in 0..400 {
+            let spread = if k % 2 == 0 { 64 } else { 1 };
+            let first = (k * 37) % (n - 2 * spread);
+            let group = [first, first + spread, first + 2 * spread];
+            if group.iter().any(|&c| used[c]) {
+                continue;
+            }
+            for &c in &group {
+                used[c] = true;
+            }
+            for d in [1usize, 4, 8, 11, 16] {
+                for &cell in &group {
+                    let c = C[d];
+                    let up = grid.offset(cell, [-c[0], -c[1], -c[2]]);
+                    links.push(Link {
+                        cell: cell as u32,
+                        dir: d as u32,
+                        upstream: if rng.uniform() < 0.8 {
+                            up as u32
+                        } else {
+                            NO_UPSTREAM
+                        },
+                        target: grid.offset(cell, c) as u32,
+                        wall_velocity: [0.01, -0.02, 0.015]
+                            .map(|v| (v * (rng.uniform() + 0.5)) as f32),
+                        q: (0.05 + 0.95 * rng.uniform()) as f32,
+                    });
+                }
+            }
+        }
+        assert!(links.len() > 2 * DENSITY_RUN, "the links span several tasks");
+        let solid = vec![false; n];
+        let mut checked = CheckedLinks::default();
+        MovingLinkChecker::default()
+            .check(&grid, &solid, &links, &mut checked)
+            .expect("valid moving links");
+        let slots = Aligned::new(grid);
+
+        let mut g = g0.clone();
+        let mut reflected = Vec::new();
+        let mut forces = vec![[0.0f32; 4]; links.len()];
+        bounce_back_moving_links(&grid, &checked, &mut g, &slots, &mut reflected, &mut forces, 1.0);
+
+        let mut want = g0.clone();
+        let read = |i: usize, cell: u32| g0[slots.at(i, cell as usize)];
+        for (k, link) in links.iter().enumerate() {
+            let drho = || density_deviation(read, link.cell);
+            let (r, f) = reflect(link, link.upstream != NO_UPSTREAM, read, drho, 1.0);
+            assert_eq!(
+                f.map(f32::to_bits),
+                forces[k].map(f32::to_bits),
+                "force of link {k}"
+            );
+            want[slots.at(OPPOSITE[link.dir as usize], link.target as usize)] = r;
+        }
+        let differing = g.iter().zip(&want).filter(|(a, b)| a.to_bits() != b.to_bits()).count();
+        assert_eq!(differing, 0, "{differing} populations differ");
+    }
 }
