@@ -109,7 +109,7 @@ pub fn collide<T: Real>(g: &mut [T; Q], relax: &Relaxation, rho0: T, force: [T; 
 /// and odd parts are e+ = w (a + 4.5 rho cu^2) with a = drho - 1.5 rho u . u, and e- = 3 w rho cu;
 /// the relaxation -omega+ (g+ - e+) is formed as omega+ e+ - (omega+ / 2)(g_i + g_o), and the same
 /// for the odd part, so that what does not depend on the direction is formed once a cell for each
-/// of the two weights ([`TwoRateWeight`]):
+/// of the two weights (`TwoRateWeight`):
 ///   even = base + cu (quad cu + 9 (1 - omega+/2) w c_i . F) - (omega+ / 2)(g_i + g_o),
 ///   odd = lin cu + 3 (1 - omega-/2) w c_i . F - (omega- / 2)(g_i - g_o),
 /// with base = omega+ w a + (1 - omega+/2) w (-3 u . F), quad = omega+ w 4.5 rho and

@@ -3,13 +3,16 @@
 //! arrangements a lattice alternates between: aligned, f*_i(x) at (x, i), and swapped, f*_i(x) at
 //! (x + c_i, opposite(i)).
 //!
-//! Written for clarity rather than speed: a row at a time, each cell collided alone with the
-//! scalar operators of `collide` and the per-cell noise of `fluctuations::add_noise`, which the
-//! chunked two-lattice kernel matches to the bit (`tests/fluid_cpu_fast_path.rs`). So a run in place gives the
+//! A row at a time: its 19 runs copied into a buffer, its whole chunks of fluid cells collided by
+//! the two-lattice kernel's lane-wise operators (with their thermal noise), the other fluid cells
+//! one at a time by the scalar operators of `collide` and the per-cell noise of
+//! `fluctuations::add_noise`, which the chunked kernel matches to the bit
+//! (`tests/fluid_cpu_fast_path.rs`), and the runs copied back. So a run in place gives the
 //! two-lattice run's values to the bit (`tests/fluid_in_place.rs`), in half the memory.
 
 use super::collide::collide;
-use super::stream_collide::StepNoise;
+use super::collide_lanes::{Chunk, ChunkCollision};
+use super::stream_collide::{StepNoise, WithOperator, with_operator};
 use super::{Real, SharedMut};
 use crate::fluid::fluctuations::add_noise;
 use crate::fluid::{Grid, Relaxation, wrap};
@@ -124,65 +127,158 @@ pub fn stream_collide_in_place<T: Real>(
             if cells.iter().all(|&s| s) {
                 return;
             }
+            // A row without solid cells moves each direction's run as whole copies: the run
+            // shifted by c_x is the row's run but for one value that wraps.
+            let fluid_row = !cells.contains(&true);
             // In: buf[i * nx + x] = f_i(x). Aligned: f*_i(x - c_i) at (x - c_i, i); swapped: at
             // (x, opposite(i)).
             for i in 0..Q {
                 let out = &mut buf[i * nx..(i + 1) * nx];
-                if swapped {
-                    let base = OPPOSITE[i] * n + nx * row;
-                    for (x, v) in out.iter_mut().enumerate() {
-                        // SAFETY: the row's own slots (see above); in range.
-                        *v = unsafe { *ptr.get().add(base + x) };
-                    }
+                let (base, dx) = if swapped {
+                    (OPPOSITE[i] * n + nx * row, 0)
                 } else {
                     let (start, dx) = run(i, y, z, -1);
-                    let base = i * n + start;
-                    for (x, v) in out.iter_mut().enumerate() {
-                        let xs = wrap(x as i64 + dx, nx);
-                        // SAFETY: as above.
-                        *v = unsafe { *ptr.get().add(base + xs) };
-                    }
-                }
+                    (i * n + start, dx)
+                };
+                // SAFETY: the run base .. base + nx is this row's alone (see above), in range.
+                let from = unsafe { std::slice::from_raw_parts(ptr.get().add(base), nx) };
+                shifted_copy(from, out, dx);
             }
-            for (x, _) in cells.iter().enumerate().filter(|(_, s)| !**s) {
-                let mut f: [T; Q] = std::array::from_fn(|i| buf[i * nx + x]);
-                // The density as the kernels form it for the noise: rho_0 + the deviations in
-                // order.
-                let rho = rho0 + f.iter().fold(T::zero(), |s, &v| s + v);
-                collide(&mut f, relax, rho0, force);
-                if let Some(s) = noise {
-                    add_noise(&mut f, rho, T::of(s.kt), &s.modes, s.key, x + nx * row);
-                }
-                for (i, v) in f.iter().enumerate() {
-                    buf[i * nx + x] = *v;
-                }
-            }
+            collide_row(buf, nx, cells, nx * row, relax, rho0, force, noise);
             // Out: f*_i(x) to the slots read. Aligned: (x + c_i, opposite(i)); swapped: (x, i).
             for i in 0..Q {
                 let values = &buf[i * nx..(i + 1) * nx];
+                let (base, dx) = if swapped {
+                    (i * n + nx * row, 0)
+                } else {
+                    let (start, dx) = run(i, y, z, 1);
+                    (OPPOSITE[i] * n + start, dx)
+                };
+                if fluid_row {
+                    // SAFETY: as above.
+                    let to = unsafe { std::slice::from_raw_parts_mut(ptr.get().add(base), nx) };
+                    // The value of cell x goes to x + dx: the inverse of the copy by -dx.
+                    shifted_copy(values, to, -dx);
+                    continue;
+                }
                 let fluid = values
                     .iter()
                     .zip(cells)
                     .enumerate()
                     .filter(|(_, (_, s))| !**s);
-                if swapped {
-                    let base = i * n + nx * row;
-                    for (x, (v, _)) in fluid {
-                        // SAFETY: as above.
-                        unsafe { *ptr.get().add(base + x) = *v };
-                    }
-                } else {
-                    let (start, dx) = run(i, y, z, 1);
-                    let base = OPPOSITE[i] * n + start;
-                    for (x, (v, _)) in fluid {
-                        let xd = wrap(x as i64 + dx, nx);
-                        // SAFETY: as above.
-                        unsafe { *ptr.get().add(base + xd) = *v };
-                    }
+                for (x, (v, _)) in fluid {
+                    let xd = wrap(x as i64 + dx, nx);
+                    // SAFETY: as above.
+                    unsafe { *ptr.get().add(base + xd) = *v };
                 }
             }
         },
     );
+}
+
+/// `to[x] = from[x + dx]` with x + dx wrapped into the row, for a shift dx of -1, 0 or 1: one
+/// copy of the shared part and one value at the end that wraps.
+#[inline(always)]
+fn shifted_copy<T: Copy>(from: &[T], to: &mut [T], dx: i64) {
+    let nx = from.len();
+    debug_assert_eq!(to.len(), nx);
+    match dx {
+        0 => to.copy_from_slice(from),
+        -1 => {
+            to[0] = from[nx - 1];
+            to[1..].copy_from_slice(&from[..nx - 1]);
+        }
+        1 => {
+            to[..nx - 1].copy_from_slice(&from[1..]);
+            to[nx - 1] = from[0];
+        }
+        _ => unreachable!("a lattice shift is -1, 0 or 1, not {dx}"),
+    }
+}
+
+/// Collides the fluid cells of one row held in `buf` (`buf[i * nx + x]` is f_i of cell x, and
+/// `first` the row's first cell) in place, with the step's thermal noise when given: each whole
+/// chunk of fluid cells by the lanes of the two-lattice kernel's operator, the others one at a
+/// time by the scalar `collide` and `add_noise`, which give the same values to the bit
+/// (`tests/fluid_cpu_fast_path.rs`). Solid cells are left alone.
+#[expect(
+    clippy::too_many_arguments,
+    reason = "the row and the collision's inputs as `stream_collide_in_place` has them"
+)]
+fn collide_row<T: Real>(
+    buf: &mut [T],
+    nx: usize,
+    cells: &[bool],
+    first: usize,
+    relax: &Relaxation,
+    rho0: T,
+    force: [T; 3],
+    noise: Option<&StepNoise>,
+) {
+    struct Row<'a, T> {
+        buf: &'a mut [T],
+        nx: usize,
+        cells: &'a [bool],
+        first: usize,
+        scalar: &'a dyn Fn(&mut [T], usize),
+    }
+    impl<T: Real> WithOperator<T> for Row<'_, T> {
+        fn run<K: ChunkCollision<T>>(self, op: &K) {
+            if std::mem::size_of::<T>() == 4 {
+                chunks::<T, K, 16>(self, op);
+            } else {
+                chunks::<T, K, 8>(self, op);
+            }
+        }
+    }
+    fn chunks<T: Real, K: ChunkCollision<T>, const L: usize>(row: Row<'_, T>, op: &K) {
+        let Row {
+            buf,
+            nx,
+            cells,
+            first,
+            scalar,
+        } = row;
+        let mut x0 = 0;
+        while x0 < nx {
+            let len = L.min(nx - x0);
+            if len == L && !cells[x0..x0 + L].contains(&true) {
+                let mut g: Chunk<T, L> = [[T::zero(); L]; Q];
+                for (i, gi) in g.iter_mut().enumerate() {
+                    gi.copy_from_slice(&buf[i * nx + x0..i * nx + x0 + L]);
+                }
+                op.apply(&mut g, first + x0);
+                for (i, gi) in g.iter().enumerate() {
+                    buf[i * nx + x0..i * nx + x0 + L].copy_from_slice(gi);
+                }
+            } else {
+                for x in (x0..x0 + len).filter(|&x| !cells[x]) {
+                    scalar(buf, x);
+                }
+            }
+            x0 += len;
+        }
+    }
+    let scalar = |buf: &mut [T], x: usize| {
+        let mut f: [T; Q] = std::array::from_fn(|i| buf[i * nx + x]);
+        // The density as the kernels form it for the noise: rho_0 + the deviations in order.
+        let rho = rho0 + f.iter().fold(T::zero(), |s, &v| s + v);
+        collide(&mut f, relax, rho0, force);
+        if let Some(s) = noise {
+            add_noise(&mut f, rho, T::of(s.kt), &s.modes, s.key, first + x);
+        }
+        for (i, v) in f.iter().enumerate() {
+            buf[i * nx + x] = *v;
+        }
+    };
+    let row = Row {
+        buf,
+        nx,
+        cells,
+        first,
+        scalar: &scalar,
+    };
+    with_operator(relax, rho0, force, noise, row);
 }
 
 /// Turns a swapped lattice aligned, or an aligned one swapped: the slots (x, i) and

@@ -140,6 +140,43 @@ pub(super) fn stream_collide_full<T: Real>(
     );
     assert_eq!(solid.len(), n, "solid mask should hold one flag per cell");
     // The operator is chosen once here, not per cell, so the lane loops hold no branch.
+    struct TwoLattices<'a, T> {
+        grid: &'a Grid,
+        solid: &'a [bool],
+        src: &'a [T],
+        dst: &'a mut [T],
+        stores: Stores,
+    }
+    impl<T: Real> WithOperator<T> for TwoLattices<'_, T> {
+        fn run<K: ChunkCollision<T>>(self, op: &K) {
+            stream_collide_with(self.grid, self.solid, self.src, self.dst, op, self.stores);
+        }
+    }
+    let lattices = TwoLattices {
+        grid,
+        solid,
+        src,
+        dst,
+        stores,
+    };
+    with_operator(relax, rho0, force, noise, lattices);
+}
+
+/// What runs with the chunk operator [`with_operator`] builds: the two-lattice kernel here, a row
+/// of the in-place kernel in `in_place.rs`.
+pub(super) trait WithOperator<T: Real> {
+    fn run<K: ChunkCollision<T>>(self, op: &K);
+}
+
+/// Builds the chunk operator of `relax` (wrapped in the step's thermal noise when there is some)
+/// and hands it to `job`.
+pub(super) fn with_operator<T: Real, J: WithOperator<T>>(
+    relax: &Relaxation,
+    rho0: T,
+    force: [T; 3],
+    noise: Option<&StepNoise>,
+    job: J,
+) {
     match *relax {
         Relaxation::TwoRate {
             omega_plus,
@@ -151,7 +188,7 @@ pub(super) fn stream_collide_full<T: Real>(
                 rho0,
                 force,
             };
-            with_noise(grid, solid, src, dst, op, stores, noise, rho0);
+            with_noise(op, noise, rho0, job);
         }
         Relaxation::Ladd {
             lambda_shear,
@@ -163,7 +200,7 @@ pub(super) fn stream_collide_full<T: Real>(
                 rho0,
                 force,
             };
-            with_noise(grid, solid, src, dst, op, stores, noise, rho0);
+            with_noise(op, noise, rho0, job);
         }
         Relaxation::Mrt { .. } => {
             let rates = relax.mrt_rates().expect("an MRT relaxation has MRT rates");
@@ -172,38 +209,27 @@ pub(super) fn stream_collide_full<T: Real>(
                 rho0,
                 force,
             };
-            with_noise(grid, solid, src, dst, op, stores, noise, rho0);
+            with_noise(op, noise, rho0, job);
         }
     }
 }
 
-/// Runs operator `op`, wrapped in the thermal noise when there is some.
-#[expect(
-    clippy::too_many_arguments,
-    reason = "the kernel's inputs, the operator and the step's noise"
-)]
-fn with_noise<T: Real, K: ChunkCollision<T>>(
-    grid: &Grid,
-    solid: &[bool],
-    src: &[T],
-    dst: &mut [T],
+/// Runs `job` with operator `op`, wrapped in the thermal noise when there is some.
+fn with_noise<T: Real, K: ChunkCollision<T>, J: WithOperator<T>>(
     op: K,
-    stores: Stores,
     noise: Option<&StepNoise>,
     rho0: T,
+    job: J,
 ) {
     match noise {
-        None => stream_collide_with(grid, solid, src, dst, &op, stores),
-        Some(noise) => {
-            let thermal = Thermal {
-                inner: op,
-                kt: T::of(noise.kt),
-                modes: noise.modes,
-                key: noise.key,
-                rho0,
-            };
-            stream_collide_with(grid, solid, src, dst, &thermal, stores)
-        }
+        None => job.run(&op),
+        Some(noise) => job.run(&Thermal {
+            inner: op,
+            kt: T::of(noise.kt),
+            modes: noise.modes,
+            key: noise.key,
+            rho0,
+        }),
     }
 }
 
