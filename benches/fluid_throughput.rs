@@ -14,10 +14,10 @@ use ciliasim::bench::{self, BenchBackend, BenchConfig, BenchRow};
 use ciliasim::fluid::cpu::aligned::AlignedBuf;
 use ciliasim::fluid::cpu::stream_collide::{Stores, stream_collide_storing, uses_streaming_stores};
 use ciliasim::fluid::cpu::{CpuFluid, Real};
-use ciliasim::fluid::{Grid, Relaxation};
-use ciliasim::lattice::{Q, W};
 use ciliasim::fluid::gpu::{GpuDevice, GpuFluid};
 use ciliasim::fluid::{Collision, FluidSolver};
+use ciliasim::fluid::{Grid, Relaxation};
+use ciliasim::lattice::{Q, W};
 use criterion::{BenchmarkId, Criterion, Throughput};
 use std::time::{Duration, Instant};
 

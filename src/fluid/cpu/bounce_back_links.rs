@@ -288,7 +288,10 @@ mod tests {
                 }
             }
         }
-        assert!(links.len() > 2 * DENSITY_RUN, "the links span several tasks");
+        assert!(
+            links.len() > 2 * DENSITY_RUN,
+            "the links span several tasks"
+        );
         let solid = vec![false; n];
         let mut checked = CheckedLinks::default();
         MovingLinkChecker::default()
@@ -299,7 +302,15 @@ mod tests {
         let mut g = g0.clone();
         let mut reflected = Vec::new();
         let mut forces = vec![[0.0f32; 4]; links.len()];
-        bounce_back_moving_links(&grid, &checked, &mut g, &slots, &mut reflected, &mut forces, 1.0);
+        bounce_back_moving_links(
+            &grid,
+            &checked,
+            &mut g,
+            &slots,
+            &mut reflected,
+            &mut forces,
+            1.0,
+        );
 
         let mut want = g0.clone();
         let read = |i: usize, cell: u32| g0[slots.at(i, cell as usize)];
@@ -313,7 +324,11 @@ mod tests {
             );
             want[slots.at(OPPOSITE[link.dir as usize], link.target as usize)] = r;
         }
-        let differing = g.iter().zip(&want).filter(|(a, b)| a.to_bits() != b.to_bits()).count();
+        let differing = g
+            .iter()
+            .zip(&want)
+            .filter(|(a, b)| a.to_bits() != b.to_bits())
+            .count();
         assert_eq!(differing, 0, "{differing} populations differ");
     }
 }
