@@ -198,7 +198,8 @@ fn shifted_copy<T: Copy>(from: &[T], to: &mut [T], dx: i64) {
 
 /// Collides the fluid cells of one row held in `buf` (`buf[i * nx + x]` is f_i of cell x, and
 /// `first` the row's first cell) in place, with the step's thermal noise when given: each whole
-/// chunk of fluid cells by the lanes of the two-lattice kernel's operator, the others one at a
+/// chunk of fluid cells (the last one overlapping the one before when the row is not a whole
+/// number of chunks) by the lanes of the two-lattice kernel's operator, the others one at a
 /// time by the scalar `collide` and `add_noise`, which give the same values to the bit
 /// (`tests/fluid_cpu_fast_path.rs`). Solid cells are left alone.
 #[expect(
@@ -239,24 +240,45 @@ fn collide_row<T: Real>(
             first,
             scalar,
         } = row;
-        let mut x0 = 0;
-        while x0 < nx {
-            let len = L.min(nx - x0);
-            if len == L && !cells[x0..x0 + L].contains(&true) {
-                let mut g: Chunk<T, L> = [[T::zero(); L]; Q];
-                for (i, gi) in g.iter_mut().enumerate() {
-                    gi.copy_from_slice(&buf[i * nx + x0..i * nx + x0 + L]);
-                }
-                op.apply(&mut g, first + x0);
+        let fluid = |x0: usize| !cells[x0..x0 + L].contains(&true);
+        let collided = |buf: &[T], x0: usize| {
+            let mut g: Chunk<T, L> = [[T::zero(); L]; Q];
+            for (i, gi) in g.iter_mut().enumerate() {
+                gi.copy_from_slice(&buf[i * nx + x0..i * nx + x0 + L]);
+            }
+            op.apply(&mut g, first + x0);
+            g
+        };
+        // A row longer than a chunk but not a whole number of them ends with a whole chunk that
+        // overlaps the one before it, as in the two-lattice kernel; only its cells past the last
+        // whole chunk are kept (each lane is collided alone, so what the others hold by then
+        // does not matter).
+        let whole = nx - nx % L;
+        for x0 in (0..whole).step_by(L) {
+            if fluid(x0) {
+                let g = collided(buf, x0);
                 for (i, gi) in g.iter().enumerate() {
                     buf[i * nx + x0..i * nx + x0 + L].copy_from_slice(gi);
                 }
             } else {
-                for x in (x0..x0 + len).filter(|&x| !cells[x]) {
+                for x in (x0..x0 + L).filter(|&x| !cells[x]) {
                     scalar(buf, x);
                 }
             }
-            x0 += len;
+        }
+        let last = (nx > L && whole < nx && fluid(nx - L)).then(|| collided(buf, nx - L));
+        match last {
+            Some(g) => {
+                let from = whole - (nx - L);
+                for (i, gi) in g.iter().enumerate() {
+                    buf[i * nx + whole..(i + 1) * nx].copy_from_slice(&gi[from..]);
+                }
+            }
+            None => {
+                for x in (whole..nx).filter(|&x| !cells[x]) {
+                    scalar(buf, x);
+                }
+            }
         }
     }
     let scalar = |buf: &mut [T], x: usize| {
