@@ -226,20 +226,8 @@ impl<T: Real> RecentDensities<T> {
 mod tests {
     use super::*;
     use crate::fluid::boundary::MovingLinkChecker;
+    use crate::fluid::cpu::TestRng;
     use crate::fluid::cpu::in_place::Aligned;
-
-    /// A small deterministic generator (64-bit LCG), uniform in [0, 1).
-    struct Rng(u64);
-
-    impl Rng {
-        fn uniform(&mut self) -> f64 {
-            self.0 = self
-                .0
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (self.0 >> 11) as f64 / (1u64 << 53) as f64
-        }
-    }
 
     /// The moving links with the densities of recent cells reused give, to the bit, the lattice
     /// and forces of every link summing its own cell's density: with densities kept and found,
@@ -250,7 +238,7 @@ mod tests {
     fn reused_densities_give_each_link_its_own_cells_density() {
         let grid = Grid::new(16, 12, 20);
         let n = grid.cells();
-        let mut rng = Rng(7);
+        let mut rng = TestRng(7);
         let g0: Vec<f64> = (0..Q * n).map(|_| 0.02 * (rng.uniform() - 0.5)).collect();
         // Groups of three cells, 64 apart, so that all three share one slot of the table: each
         // group's links go direction by direction through its cells, and every lookup after the

@@ -463,16 +463,8 @@ mod tests {
     use crate::fluid::collision::MrtRates;
 
     fn random_state(seed: u64) -> [f64; Q] {
-        let mut s = seed;
-        let mut g = [0.0; Q];
-        for (i, v) in g.iter_mut().enumerate() {
-            s = s
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            let r = ((s >> 11) as f64) / ((1u64 << 53) as f64) - 0.5;
-            *v = W[i] * (0.02 * r);
-        }
-        g
+        let mut rng = crate::fluid::cpu::TestRng(seed);
+        std::array::from_fn(|i| W[i] * (0.02 * (rng.uniform() - 0.5)))
     }
 
     fn rel_ops() -> Vec<Relaxation> {

@@ -27,6 +27,22 @@ pub mod stream_collide;
 pub mod update_fields;
 pub mod update_moving_nodes;
 
+/// A small deterministic generator for the unit tests of the kernels (64-bit LCG).
+#[cfg(test)]
+pub(crate) struct TestRng(pub u64);
+
+#[cfg(test)]
+impl TestRng {
+    /// The next value, uniform in [0, 1).
+    pub fn uniform(&mut self) -> f64 {
+        self.0 = self
+            .0
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (self.0 >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
 use super::Relaxation;
 use super::boundary::{
     CheckedLinks, MovingLinkChecker, apply_node_changes, check_fixed_links, validate_node_changes,

@@ -145,15 +145,8 @@ mod tests {
 
     /// `len` population deviations in [-0.01, 0.01) from a linear congruential generator.
     fn deviations(len: usize, seed: u64) -> Vec<f64> {
-        let mut state = seed;
-        (0..len)
-            .map(|_| {
-                state = state
-                    .wrapping_mul(6364136223846793005)
-                    .wrapping_add(1442695040888963407);
-                ((state >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 0.02
-            })
-            .collect()
+        let mut rng = crate::fluid::cpu::TestRng(seed);
+        (0..len).map(|_| (rng.uniform() - 0.5) * 0.02).collect()
     }
 
     /// The blocked reduction equals the reduction of the whole fields to the bit, on a lattice
