@@ -234,57 +234,53 @@ impl GpuFluid {
         let device = &self.gpu.device;
         let k = &self.kernels;
         let e = &exchange;
-        let reflect = [0, 1].map(|l| {
-            let mut b = vec![
+        // One bind group per lattice (the two of a ping-pong pair, or the in-place lattice's two
+        // arrangements): the kernel's own buffers, then the lattice's directions from `first`.
+        let per_lattice = |label: &str,
+                           pipelines: &[wgpu::ComputePipeline; 2],
+                           own: &[(u32, &wgpu::Buffer)],
+                           first: u32| {
+            [0, 1].map(|l| {
+                let mut b = own.to_vec();
+                b.extend(Self::lattice_entries(&self.lattices[l], first));
+                bind(device, label, &pipelines[l], &b)
+            })
+        };
+        let reflect = per_lattice(
+            "reflect_moving_links",
+            &k.reflect_moving_links,
+            &[
                 (binding::PARAMS, &self.params_buffer),
                 (binding::MOVING_PARAMS, &e.params),
                 (binding::MOVING_LINKS, &e.links),
                 (binding::MOVING_FORCES, &e.forces),
                 (binding::REFLECTED, &e.reflected),
-            ];
-            b.extend(Self::lattice_entries(
-                &self.lattices[l],
-                binding::LINK_LATTICE,
-            ));
-            bind(
-                device,
-                "reflect_moving_links",
-                &k.reflect_moving_links[l],
-                &b,
-            )
-        });
-        let scatter = [0, 1].map(|l| {
-            let mut b = vec![
+            ],
+            binding::LINK_LATTICE,
+        );
+        let scatter = per_lattice(
+            "scatter_moving_links",
+            &k.scatter_moving_links,
+            &[
                 (binding::PARAMS, &self.params_buffer),
                 (binding::MOVING_PARAMS, &e.params),
                 (binding::MOVING_LINKS, &e.links),
                 (binding::REFLECTED, &e.reflected),
-            ];
-            b.extend(Self::lattice_entries(
-                &self.lattices[l],
-                binding::LINK_LATTICE,
-            ));
-            bind(
-                device,
-                "scatter_moving_links",
-                &k.scatter_moving_links[l],
-                &b,
-            )
-        });
-        let nodes = [0, 1].map(|l| {
-            let mut b = vec![
+            ],
+            binding::LINK_LATTICE,
+        );
+        let nodes = per_lattice(
+            "update_moving_nodes",
+            &k.update_moving_nodes,
+            &[
                 (binding::PARAMS, &self.params_buffer),
                 (binding::NODES_MOVING_PARAMS, &e.params),
                 (binding::NODE_CHANGES, &e.changes),
                 (binding::NODE_EXCHANGE, &e.exchange),
                 (binding::NODES_SOLID, &self.solid_buffer),
-            ];
-            b.extend(Self::lattice_entries(
-                &self.lattices[l],
-                binding::NODES_LATTICE,
-            ));
-            bind(device, "update_moving_nodes", &k.update_moving_nodes[l], &b)
-        });
+            ],
+            binding::NODES_LATTICE,
+        );
         let flags = bind(
             device,
             "apply_node_flags",
