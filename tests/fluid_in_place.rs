@@ -1,8 +1,7 @@
 //! One lattice streamed in place on the CPU backend (`fluid.streaming = "in-place"`, the AA
 //! pattern of `fluid::cpu::in_place`) gives the two-lattice run's values to the bit, in f32 and
-//! f64: its row kernel collides whole chunks of fluid cells with the two-lattice kernel's lanes and
-//! the rest with the scalar operators those match to the bit, so any difference is a slot read or
-//! written wrongly, in either
+//! f64: its row kernel collides with the two-lattice kernel's lanes, which match the scalar
+//! operators to the bit, so any difference is a slot read or written wrongly, in either
 //! arrangement's step, in the links, in the node changes or in the alignment before a read-back.
 //! The same scenes and comparison as tests/gpu_in_place.rs (tests/in_place_support).
 

@@ -3,18 +3,16 @@
 //! arrangements a lattice alternates between: aligned, f*_i(x) at (x, i), and swapped, f*_i(x) at
 //! (x + c_i, opposite(i)).
 //!
-//! A row at a time: its 19 runs copied into a buffer, its whole chunks of fluid cells collided by
-//! the two-lattice kernel's lane-wise operators (with their thermal noise), the other fluid cells
-//! one at a time by the scalar operators of `collide` and the per-cell noise of
-//! `fluctuations::add_noise`, which the chunked kernel matches to the bit
-//! (`tests/fluid_cpu_fast_path.rs`), and the runs copied back. So a run in place gives the
-//! two-lattice run's values to the bit (`tests/fluid_in_place.rs`), in half the memory.
+//! A row at a time: its 19 runs copied into a buffer, its fluid cells collided chunk by chunk by
+//! the two-lattice kernel's lane-wise operators (with their thermal noise), whose lanes give the
+//! values of the scalar operators of `collide` and the per-cell noise of
+//! `fluctuations::add_noise` to the bit (`tests/fluid_cpu_fast_path.rs`), and the runs copied
+//! back. So a run in place gives the two-lattice run's values to the bit
+//! (`tests/fluid_in_place.rs`), in half the memory.
 
-use super::collide::collide;
 use super::collide_lanes::{Chunk, ChunkCollision};
 use super::stream_collide::{StepNoise, WithOperator, with_operator};
 use super::{Real, SharedMut};
-use crate::fluid::fluctuations::add_noise;
 use crate::fluid::{Grid, Relaxation, wrap};
 use crate::lattice::{C, OPPOSITE, Q};
 use rayon::prelude::*;
@@ -197,11 +195,14 @@ fn shifted_copy<T: Copy>(from: &[T], to: &mut [T], dx: i64) {
 }
 
 /// Collides the fluid cells of one row held in `buf` (`buf[i * nx + x]` is f_i of cell x, and
-/// `first` the row's first cell) in place, with the step's thermal noise when given: each whole
-/// chunk of fluid cells (the last one overlapping the one before when the row is not a whole
-/// number of chunks) by the lanes of the two-lattice kernel's operator, the others one at a
-/// time by the scalar `collide` and `add_noise`, which give the same values to the bit
-/// (`tests/fluid_cpu_fast_path.rs`). Solid cells are left alone.
+/// `first` the row's first cell) in place, with the step's thermal noise when given, by the lanes
+/// of the two-lattice kernel's operator, chunk by chunk as that kernel takes a row: whole chunks,
+/// the last one overlapping the one before when the row is longer than a chunk but not a whole
+/// number of them, or one short chunk padded with zeros when the row is shorter than a chunk.
+/// Every lane is collided alone, so solid cells, padding and the cells a last chunk shares with
+/// the one before are computed from whatever they hold and not written back; a fluid cell's
+/// values are those of the scalar `collide` and `add_noise` to the bit
+/// (`tests/fluid_cpu_fast_path.rs`).
 #[expect(
     clippy::too_many_arguments,
     reason = "the row and the collision's inputs as `stream_collide_in_place` has them"
@@ -221,7 +222,6 @@ fn collide_row<T: Real>(
         nx: usize,
         cells: &'a [bool],
         first: usize,
-        scalar: &'a dyn Fn(&mut [T], usize),
     }
     impl<T: Real> WithOperator<T> for Row<'_, T> {
         fn run<K: ChunkCollision<T>>(self, op: &K) {
@@ -238,67 +238,44 @@ fn collide_row<T: Real>(
             nx,
             cells,
             first,
-            scalar,
         } = row;
-        let fluid = |x0: usize| !cells[x0..x0 + L].contains(&true);
-        let collided = |buf: &[T], x0: usize| {
+        let mut x0 = 0;
+        while x0 < nx {
+            // This chunk's cells are x0 .. end; it starts at `start`, before x0 for a last chunk
+            // that overlaps the one before.
+            let end = (x0 + L).min(nx);
+            let start = if nx > L { end - L } else { x0 };
+            let len = end - start;
+            let mine = &cells[x0..end];
+            if !mine.contains(&false) {
+                x0 = end;
+                continue;
+            }
             let mut g: Chunk<T, L> = [[T::zero(); L]; Q];
             for (i, gi) in g.iter_mut().enumerate() {
-                gi.copy_from_slice(&buf[i * nx + x0..i * nx + x0 + L]);
+                gi[..len].copy_from_slice(&buf[i * nx + start..i * nx + end]);
             }
-            op.apply(&mut g, first + x0);
-            g
-        };
-        // A row longer than a chunk but not a whole number of them ends with a whole chunk that
-        // overlaps the one before it, as in the two-lattice kernel; only its cells past the last
-        // whole chunk are kept (each lane is collided alone, so what the others hold by then
-        // does not matter).
-        let whole = nx - nx % L;
-        for x0 in (0..whole).step_by(L) {
-            if fluid(x0) {
-                let g = collided(buf, x0);
+            op.apply(&mut g, first + start);
+            let lanes = x0 - start..len;
+            if !mine.contains(&true) {
                 for (i, gi) in g.iter().enumerate() {
-                    buf[i * nx + x0..i * nx + x0 + L].copy_from_slice(gi);
+                    buf[i * nx + x0..i * nx + end].copy_from_slice(&gi[lanes.clone()]);
                 }
             } else {
-                for x in (x0..x0 + L).filter(|&x| !cells[x]) {
-                    scalar(buf, x);
+                for l in lanes.filter(|&l| !cells[start + l]) {
+                    for (i, gi) in g.iter().enumerate() {
+                        buf[i * nx + start + l] = gi[l];
+                    }
                 }
             }
-        }
-        let last = (nx > L && whole < nx && fluid(nx - L)).then(|| collided(buf, nx - L));
-        match last {
-            Some(g) => {
-                let from = whole - (nx - L);
-                for (i, gi) in g.iter().enumerate() {
-                    buf[i * nx + whole..(i + 1) * nx].copy_from_slice(&gi[from..]);
-                }
-            }
-            None => {
-                for x in (whole..nx).filter(|&x| !cells[x]) {
-                    scalar(buf, x);
-                }
-            }
+            x0 = end;
         }
     }
-    let scalar = |buf: &mut [T], x: usize| {
-        let mut f: [T; Q] = std::array::from_fn(|i| buf[i * nx + x]);
-        // The density as the kernels form it for the noise: rho_0 + the deviations in order.
-        let rho = rho0 + f.iter().fold(T::zero(), |s, &v| s + v);
-        collide(&mut f, relax, rho0, force);
-        if let Some(s) = noise {
-            add_noise(&mut f, rho, T::of(s.kt), &s.modes, s.key, first + x);
-        }
-        for (i, v) in f.iter().enumerate() {
-            buf[i * nx + x] = *v;
-        }
-    };
     let row = Row {
         buf,
         nx,
         cells,
         first,
-        scalar: &scalar,
     };
     with_operator(relax, rho0, force, noise, row);
 }
