@@ -87,9 +87,10 @@ fn neighbour(grid: &Grid, [x, y, z]: [usize; 3], i: usize, sign: i64) -> usize {
 ///
 /// A row of cells (fixed y and z) at a time: each direction's values are copied in as one run of
 /// the row (from the neighbouring row, shifted by c_i, when aligned; from the row itself when
-/// swapped), collided a cell at a time, and copied out as runs, so that memory is read and written
-/// in the lattice's own order. A row's slots are its own in either arrangement, so rows run in
-/// parallel and a row reads all its slots before it writes any.
+/// swapped), collided chunk by chunk (`collide_row`), and copied out as runs, so that memory is
+/// read and written in the lattice's own order. A row's slots are its own in either arrangement,
+/// so rows run in parallel and a row reads all its slots before it writes any. The operator is
+/// built once a step, as for the two-lattice kernel (`stream_collide::with_operator`).
 #[expect(
     clippy::too_many_arguments,
     reason = "the inputs of the two-lattice kernel, with the arrangement in place of a second lattice"
@@ -107,6 +108,40 @@ pub fn stream_collide_in_place<T: Real>(
     let n = grid.cells();
     assert_eq!(solid.len(), n, "one solid flag per cell");
     assert_eq!(g.len(), Q * n, "19 populations per cell");
+    struct InPlace<'a, T> {
+        grid: &'a Grid,
+        solid: &'a [bool],
+        g: &'a mut [T],
+        swapped: bool,
+    }
+    impl<T: Real> WithOperator<T> for InPlace<'_, T> {
+        fn run<K: ChunkCollision<T>>(self, op: &K) {
+            // Chunks of 64 bytes a direction, as in the two-lattice kernel.
+            if std::mem::size_of::<T>() == 4 {
+                rows::<T, K, 16>(self.grid, self.solid, self.g, self.swapped, op);
+            } else {
+                rows::<T, K, 8>(self.grid, self.solid, self.g, self.swapped, op);
+            }
+        }
+    }
+    let step = InPlace {
+        grid,
+        solid,
+        g,
+        swapped,
+    };
+    with_operator(relax, rho0, force, noise, step);
+}
+
+/// The rows of [`stream_collide_in_place`], with its operator built and the chunk width `L`.
+fn rows<T: Real, K: ChunkCollision<T>, const L: usize>(
+    grid: &Grid,
+    solid: &[bool],
+    g: &mut [T],
+    swapped: bool,
+    op: &K,
+) {
+    let n = grid.cells();
     let ptr = SharedMut::new(g.as_mut_ptr());
     let (nx, ny, nz) = (grid.nx, grid.ny, grid.nz);
     // The first index of the run of direction i holding the row's f_i (sign -1) or receiving its
@@ -142,7 +177,7 @@ pub fn stream_collide_in_place<T: Real>(
                 let from = unsafe { std::slice::from_raw_parts(ptr.get().add(base), nx) };
                 shifted_copy(from, out, dx);
             }
-            collide_row(buf, nx, cells, nx * row, relax, rho0, force, noise);
+            collide_row::<T, K, L>(buf, nx, cells, nx * row, op);
             // Out: f*_i(x) to the slots read. Aligned: (x + c_i, opposite(i)); swapped: (x, i).
             for i in 0..Q {
                 let values = &buf[i * nx..(i + 1) * nx];
@@ -195,89 +230,53 @@ fn shifted_copy<T: Copy>(from: &[T], to: &mut [T], dx: i64) {
 }
 
 /// Collides the fluid cells of one row held in `buf` (`buf[i * nx + x]` is f_i of cell x, and
-/// `first` the row's first cell) in place, with the step's thermal noise when given, by the lanes
-/// of the two-lattice kernel's operator, chunk by chunk as that kernel takes a row: whole chunks,
-/// the last one overlapping the one before when the row is longer than a chunk but not a whole
-/// number of them, or one short chunk padded with zeros when the row is shorter than a chunk.
+/// `first` the row's first cell) in place by `op`, the two-lattice kernel's lane-wise operator
+/// (with the step's thermal noise when there is some), chunk by chunk as that kernel takes a row:
+/// whole chunks, the last one overlapping the one before when the row is longer than a chunk but
+/// not a whole number of them, or one short chunk padded with zeros when the row is shorter than
+/// a chunk.
 /// Every lane is collided alone, so solid cells, padding and the cells a last chunk shares with
 /// the one before are computed from whatever they hold and not written back; a fluid cell's
 /// values are those of the scalar `collide` and `add_noise` to the bit
 /// (`tests/fluid_cpu_fast_path.rs`).
-#[expect(
-    clippy::too_many_arguments,
-    reason = "the row and the collision's inputs as `stream_collide_in_place` has them"
-)]
-fn collide_row<T: Real>(
+fn collide_row<T: Real, K: ChunkCollision<T>, const L: usize>(
     buf: &mut [T],
     nx: usize,
     cells: &[bool],
     first: usize,
-    relax: &Relaxation,
-    rho0: T,
-    force: [T; 3],
-    noise: Option<&StepNoise>,
+    op: &K,
 ) {
-    struct Row<'a, T> {
-        buf: &'a mut [T],
-        nx: usize,
-        cells: &'a [bool],
-        first: usize,
-    }
-    impl<T: Real> WithOperator<T> for Row<'_, T> {
-        fn run<K: ChunkCollision<T>>(self, op: &K) {
-            if std::mem::size_of::<T>() == 4 {
-                chunks::<T, K, 16>(self, op);
-            } else {
-                chunks::<T, K, 8>(self, op);
-            }
-        }
-    }
-    fn chunks<T: Real, K: ChunkCollision<T>, const L: usize>(row: Row<'_, T>, op: &K) {
-        let Row {
-            buf,
-            nx,
-            cells,
-            first,
-        } = row;
-        let mut x0 = 0;
-        while x0 < nx {
-            // This chunk's cells are x0 .. end; it starts at `start`, before x0 for a last chunk
-            // that overlaps the one before.
-            let end = (x0 + L).min(nx);
-            let start = if nx > L { end - L } else { x0 };
-            let len = end - start;
-            let mine = &cells[x0..end];
-            if !mine.contains(&false) {
-                x0 = end;
-                continue;
-            }
-            let mut g: Chunk<T, L> = [[T::zero(); L]; Q];
-            for (i, gi) in g.iter_mut().enumerate() {
-                gi[..len].copy_from_slice(&buf[i * nx + start..i * nx + end]);
-            }
-            op.apply(&mut g, first + start);
-            let lanes = x0 - start..len;
-            if !mine.contains(&true) {
-                for (i, gi) in g.iter().enumerate() {
-                    buf[i * nx + x0..i * nx + end].copy_from_slice(&gi[lanes.clone()]);
-                }
-            } else {
-                for l in lanes.filter(|&l| !cells[start + l]) {
-                    for (i, gi) in g.iter().enumerate() {
-                        buf[i * nx + start + l] = gi[l];
-                    }
-                }
-            }
+    let mut x0 = 0;
+    while x0 < nx {
+        // This chunk's cells are x0 .. end; it starts at `start`, before x0 for a last chunk
+        // that overlaps the one before.
+        let end = (x0 + L).min(nx);
+        let start = if nx > L { end - L } else { x0 };
+        let len = end - start;
+        let mine = &cells[x0..end];
+        if !mine.contains(&false) {
             x0 = end;
+            continue;
         }
+        let mut g: Chunk<T, L> = [[T::zero(); L]; Q];
+        for (i, gi) in g.iter_mut().enumerate() {
+            gi[..len].copy_from_slice(&buf[i * nx + start..i * nx + end]);
+        }
+        op.apply(&mut g, first + start);
+        let lanes = x0 - start..len;
+        if !mine.contains(&true) {
+            for (i, gi) in g.iter().enumerate() {
+                buf[i * nx + x0..i * nx + end].copy_from_slice(&gi[lanes.clone()]);
+            }
+        } else {
+            for l in lanes.filter(|&l| !cells[start + l]) {
+                for (i, gi) in g.iter().enumerate() {
+                    buf[i * nx + start + l] = gi[l];
+                }
+            }
+        }
+        x0 = end;
     }
-    let row = Row {
-        buf,
-        nx,
-        cells,
-        first,
-    };
-    with_operator(relax, rho0, force, noise, row);
 }
 
 /// Turns a swapped lattice aligned, or an aligned one swapped: the slots (x, i) and
