@@ -499,8 +499,7 @@ impl Coupling {
                     );
                 }
             });
-        let expected: usize = self.chunks[..parts].iter().map(|c| c.out.len()).sum();
-        self.table.reset(expected);
+        self.table.reset(layout.grid.cells());
         for scratch in &self.chunks[..parts] {
             self.table.insert_all(&scratch.out);
         }

@@ -178,112 +178,130 @@ pub fn triangle_crossings(
     debug_assert!(out.iter().all(|c| c.dir() < Q));
 }
 
-/// The nearest crossing per (cell, direction), in first-seen order, with a hash index.
+/// The nearest crossing per (cell, direction), in first-seen order, indexed per cell.
 ///
-/// The index is an open-addressing table whose slot holds the key beside the position of its
-/// crossing, so that a probe touches one cache line; on the 16 x 16 array (2 million crossings a
-/// step, a 64 MiB index) the inserts were the costliest serial part of the coupling, each a cache
-/// miss, and [`CrossingTable::insert_all`] asks for the home slot of the crossing a few ahead so
-/// that those misses overlap.
+/// Each cell holds the directions of the crossings kept from it, a bit each, and the position of
+/// the last one; each kept crossing holds that of the one kept before it from the same cell, so
+/// a cell's crossings are a short list (a cell next to a surface has a few of its 18 links cut)
+/// that is walked only when the direction's bit is set. The index is as large as the lattice
+/// (8 bytes a cell), but it is reached where the crossings are: they come triangle by triangle,
+/// so the cells they start from, and those the assembly of the links asks about, are near one
+/// another and their entries stay in the caches. A hash index of the crossings (twice their
+/// count, the last version of this table) sent every probe to a random slot; on the deposition
+/// cell the per-cell index took the inserts from 0.84-0.88 to 0.58-0.77 ms a step and the
+/// assembly of the links from 1.05-1.33 to 0.77-1.01 ms (three alternated runs, 2 cores).
 #[derive(Debug, Default)]
 pub struct CrossingTable {
-    slots: Vec<Slot>,
+    /// Per cell: the position in `unique` of the last crossing kept from it (or `NONE`) and
+    /// the directions of the crossings kept from it, a bit each.
+    head: Vec<CellEntry>,
     unique: Vec<Crossing>,
+    /// Per kept crossing, its key and the position of the one kept before it from the same cell
+    /// (or `NONE`): the lists are walked and the index cleared through these 16 bytes, not
+    /// through the 48 of the crossings.
+    entries: Vec<Entry>,
 }
 
 #[derive(Clone, Copy, Debug)]
-struct Slot {
-    key: u64,
-    index: u32,
+struct CellEntry {
+    last: u32,
+    dirs: u32,
 }
 
-const EMPTY: Slot = Slot {
-    key: u64::MAX,
-    index: 0,
+const EMPTY_CELL: CellEntry = CellEntry {
+    last: NONE,
+    dirs: 0,
 };
 
-/// How many crossings ahead [`CrossingTable::insert_all`] prefetches the home slot.
+#[derive(Clone, Copy, Debug)]
+struct Entry {
+    key: u64,
+    next: u32,
+}
+
+const NONE: u32 = u32::MAX;
+
+/// How many crossings ahead [`CrossingTable::insert_all`] prefetches the cell's entry.
 const PREFETCH_AHEAD: usize = 16;
 
 impl CrossingTable {
-    /// Empties the table for `expected` crossings, keeping its storage when it is large enough.
-    pub fn reset(&mut self, expected: usize) {
+    /// Empties the table for a lattice of `cells` cells (allocating its index on first use, or
+    /// when the lattice changes), clearing only the entries of the cells the last crossings used.
+    pub fn reset(&mut self, cells: usize) {
+        if self.head.len() != cells {
+            self.head = vec![EMPTY_CELL; cells];
+        } else {
+            for e in &self.entries {
+                self.head[(e.key >> 5) as usize] = EMPTY_CELL;
+            }
+        }
         self.unique.clear();
-        let want = (2 * expected.max(16)).next_power_of_two();
-        if self.slots.len() < want {
-            self.slots = vec![EMPTY; want];
-        } else {
-            self.slots.fill(EMPTY);
-        }
+        self.entries.clear();
     }
 
-    /// The first slot probed for `key`.
+    /// The position of the crossing kept for `key`, if any.
     #[inline]
-    fn home(&self, key: u64) -> usize {
-        // Fibonacci hashing of the packed (cell, direction).
-        (key.wrapping_mul(0x9E37_79B9_7F4A_7C15) >> 20) as usize & (self.slots.len() - 1)
-    }
-
-    fn slot_of(&self, key: u64) -> (usize, bool) {
-        let mask = self.slots.len() - 1;
-        let mut s = self.home(key);
-        loop {
-            match self.slots[s].key {
-                k if k == EMPTY.key => return (s, false),
-                k if k == key => return (s, true),
-                _ => s = (s + 1) & mask,
-            }
+    fn find(&self, key: u64) -> Option<usize> {
+        let cell = self.head[(key >> 5) as usize];
+        if cell.dirs & (1 << (key & 31)) == 0 {
+            return None;
         }
+        let mut k = cell.last;
+        while k != NONE {
+            let at = k as usize;
+            let e = self.entries[at];
+            if e.key == key {
+                return Some(at);
+            }
+            k = e.next;
+        }
+        None
     }
 
-    /// Keeps `c` if it is the first crossing of its link or nearer than the one kept.
+    /// Keeps `c` if it is the first crossing of its link or nearer than the one kept. The cell
+    /// of `c` must lie in the lattice the table was reset for.
     pub fn insert(&mut self, c: Crossing) {
-        if 2 * (self.unique.len() + 1) > self.slots.len() {
-            self.grow();
-        }
-        let (s, found) = self.slot_of(c.key);
-        if found {
-            let kept = &mut self.unique[self.slots[s].index as usize];
-            if c.q < kept.q {
-                *kept = c;
+        match self.find(c.key) {
+            Some(at) => {
+                let kept = &mut self.unique[at];
+                if c.q < kept.q {
+                    *kept = c;
+                }
             }
-        } else {
-            self.slots[s] = Slot {
-                key: c.key,
-                index: self.unique.len() as u32,
-            };
-            self.unique.push(c);
+            None => {
+                let cell = c.cell() as usize;
+                let at = u32::try_from(self.unique.len())
+                    .ok()
+                    .filter(|&at| at != NONE)
+                    .expect("fewer crossings than u32::MAX");
+                let entry = &mut self.head[cell];
+                self.entries.push(Entry {
+                    key: c.key,
+                    next: entry.last,
+                });
+                entry.last = at;
+                entry.dirs |= 1 << c.dir();
+                self.unique.push(c);
+            }
         }
     }
 
-    /// [`CrossingTable::insert`] of each of `crossings` in order, with the home slot of the
+    /// [`CrossingTable::insert`] of each of `crossings` in order, with the index entry of the
     /// crossing `PREFETCH_AHEAD` on asked for meanwhile (the result is that of the inserts).
     pub fn insert_all(&mut self, crossings: &[Crossing]) {
         for (i, c) in crossings.iter().enumerate() {
             if let Some(ahead) = crossings.get(i + PREFETCH_AHEAD)
-                && !self.slots.is_empty()
+                && let Some(entry) = self.head.get(ahead.cell() as usize)
             {
-                prefetch(&self.slots[self.home(ahead.key)]);
+                prefetch(entry);
             }
             self.insert(*c);
         }
     }
 
-    fn grow(&mut self) {
-        let want = (self.slots.len() * 2).max(32);
-        self.slots = vec![EMPTY; want];
-        for (i, c) in self.unique.iter().enumerate() {
-            let (s, _) = self.slot_of(c.key);
-            self.slots[s] = Slot {
-                key: c.key,
-                index: i as u32,
-            };
-        }
-    }
-
-    /// Whether any crossing cuts the link (cell, dir).
+    /// Whether any crossing cuts the link (cell, dir). The cell must lie in the lattice.
     pub fn contains(&self, key: u64) -> bool {
-        !self.slots.is_empty() && self.slot_of(key).1
+        self.head[(key >> 5) as usize].dirs & (1 << (key & 31)) != 0
     }
 
     /// The kept crossings in first-seen order.
@@ -292,18 +310,18 @@ impl CrossingTable {
     }
 }
 
-/// Asks for the cache line of `slot` ahead of its use; a hint with no effect on any value.
+/// Asks for the cache line of `entry` ahead of its use; a hint with no effect on any value.
 #[inline(always)]
-fn prefetch(slot: &Slot) {
+fn prefetch(entry: &CellEntry) {
     #[cfg(target_arch = "x86_64")]
     // SAFETY: a prefetch reads nothing into the program and never faults.
     unsafe {
         std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(
-            slot as *const Slot as *const i8,
+            entry as *const CellEntry as *const i8,
         );
     }
     #[cfg(not(target_arch = "x86_64"))]
-    let _ = slot;
+    let _ = entry;
 }
 
 #[cfg(test)]
@@ -314,7 +332,8 @@ mod tests {
     /// The table keeps, per key, the nearest crossing (the first of equally near ones), lists the
     /// keys in the order they were first seen, and answers `contains` for exactly those keys:
     /// against a plain scan of 20,000 random crossings over 3,000 keys, inserted through
-    /// `insert_all` into a table reset too small, so that it grows on the way.
+    /// `insert_all`; then again after a reset, with other crossings, so that what the first
+    /// round left in the index must have been cleared.
     #[test]
     fn the_table_keeps_the_nearest_crossing_per_link_in_first_seen_order() {
         let mut rng = Mix(11);
@@ -323,34 +342,36 @@ mod tests {
             nodes: [0, 1, 2],
             weights: [0.2, 0.3, 0.5],
         };
-        let all: Vec<Crossing> = (0..20_000)
-            .map(|_| Crossing {
-                key: key(
-                    (rng.next() * 1500.0) as usize,
-                    1 + (rng.next() * 2.0) as usize,
-                ),
-                // Few distinct q, so that ties occur.
-                q: ((rng.next() * 8.0).floor() as f32 + 1.0) / 9.0,
-                entering: rng.next() < 0.5,
-                owner,
-            })
-            .collect();
-        let mut want: Vec<Crossing> = Vec::new();
-        for c in &all {
-            match want.iter_mut().find(|w| w.key == c.key) {
-                Some(w) if c.q < w.q => *w = *c,
-                Some(_) => {}
-                None => want.push(*c),
-            }
-        }
         let mut table = CrossingTable::default();
-        table.reset(10);
-        table.insert_all(&all);
-        assert_eq!(table.crossings(), &want[..]);
-        for cell in 0..1600 {
-            for dir in 0..4 {
-                let k = key(cell, dir);
-                assert_eq!(table.contains(k), want.iter().any(|w| w.key == k), "{k}");
+        for cells in [1500.0, 800.0] {
+            let all: Vec<Crossing> = (0..20_000)
+                .map(|_| Crossing {
+                    key: key(
+                        (rng.next() * cells) as usize,
+                        1 + (rng.next() * 2.0) as usize,
+                    ),
+                    // Few distinct q, so that ties occur.
+                    q: ((rng.next() * 8.0).floor() as f32 + 1.0) / 9.0,
+                    entering: rng.next() < 0.5,
+                    owner,
+                })
+                .collect();
+            let mut want: Vec<Crossing> = Vec::new();
+            for c in &all {
+                match want.iter_mut().find(|w| w.key == c.key) {
+                    Some(w) if c.q < w.q => *w = *c,
+                    Some(_) => {}
+                    None => want.push(*c),
+                }
+            }
+            table.reset(1600);
+            table.insert_all(&all);
+            assert_eq!(table.crossings(), &want[..]);
+            for cell in 0..1600 {
+                for dir in 0..4 {
+                    let k = key(cell, dir);
+                    assert_eq!(table.contains(k), want.iter().any(|w| w.key == k), "{k}");
+                }
             }
         }
     }

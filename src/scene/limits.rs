@@ -264,10 +264,10 @@ impl MemoryEstimate {
     }
 
     /// Adds what coupling bodies of `nodes` nodes to a lattice of `cells` cells needs: per cell
-    /// the covered-cell index and the masks the coupling and the backend keep (10 bytes), per
-    /// body node its share of the moving links, their records, forces and owners, the crossings
-    /// they are found from and the link search's scratch (5,300 bytes, measured), counted with
-    /// the bodies.
+    /// the covered-cell index, the masks, the link check's bits and the crossing index (18
+    /// bytes), per body node its share of the moving links, their records, forces and owners,
+    /// the crossings they are found from and the link search's scratch (5,300 bytes, measured),
+    /// counted with the bodies.
     pub fn with_coupling(mut self, cells: u64, nodes: u64) -> Self {
         self.bodies = self
             .bodies
@@ -288,8 +288,9 @@ impl MemoryEstimate {
 }
 
 /// Host bytes per lattice cell of a coupled run: the covered-cell slot (4), the mask copies of the
-/// coupling and of the backend (2) and the per-cell direction bits of the link check (4).
-const COUPLING_BYTES_PER_CELL: u64 = 10;
+/// coupling and of the backend (2), the per-cell direction bits of the link check (4) and the
+/// index of the nearest crossings (8).
+const COUPLING_BYTES_PER_CELL: u64 = 18;
 /// Host bytes per body node of a coupled run, measured: the 16 x 16 and the 8 x 8 array of the
 /// thesis's cilia (496 nodes each) in the same 480 x 102 x 480 lattice peaked 456 MiB apart
 /// (`/usr/bin/time -v`, 2 steps), 5,020 bytes a node of the 192 cilia between them, of which
@@ -300,7 +301,9 @@ const COUPLING_BYTES_PER_CELL: u64 = 10;
 /// and the triangles. The segments each triangle keeps to test (about six of 40 bytes, with the
 /// cells of their ends, and a header of 112, two triangles a node) added 77,028 KiB to the
 /// 16 x 16 array's peak (3 steps), 621 bytes for each of its 126,976 cilium nodes: 5,291 in all,
-/// rounded up here.
+/// rounded up here. The table's index has since moved to the cells (counted above); its entries
+/// per crossing (16 bytes) are fewer than the hash slots it had (about 32 bytes a crossing), so
+/// this is now an overestimate.
 const COUPLING_BYTES_PER_NODE: u64 = 5_300;
 
 /// Memory this process may still allocate, if known: the least of the machine's available
