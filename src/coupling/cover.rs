@@ -48,9 +48,16 @@ pub fn cover_body(
         }
         let lo = t.p[0].min(t.p[1]).min(t.p[2]);
         let hi = t.p[0].max(t.p[1]).max(t.p[2]);
-        // Node x = i + 1/2; the perturbation can put a column on the bounding box inside.
-        // Half-open: an inclusive range's iterator keeps a flag of its own.
-        let range = |l: f64, h: f64| floor_int(l - 0.5)..ceil_int(h - 0.5).saturating_add(1);
+        // The columns x = i + 1/2 within a quarter of a cell of the bounding box: the
+        // perturbation can put a column on the box inside, and the rounding of the edge tests
+        // moves an edge by some 1e-14 cells, so a column farther out is outside in every
+        // arithmetic. (The whole cells around the box that were visited before added two
+        // columns an axis, three times the columns of a cell-sized triangle, and none was
+        // inside in 3,000 steps of each of five shipped scenes nor in the coupling tests, checked
+        // with an assertion.) Half-open: an inclusive range's iterator keeps a flag of its own.
+        const PAD: f64 = 0.25;
+        let range =
+            |l: f64, h: f64| ceil_int(l - 0.5 - PAD)..floor_int(h - 0.5 + PAD).saturating_add(1);
         let shadow = t.shadow();
         for i in range(lo.x, hi.x) {
             for k in range(lo.z, hi.z) {
