@@ -534,8 +534,7 @@ impl Coupling {
                         continue;
                     }
                     let i = c.dir();
-                    let ci = C[i];
-                    let target = grid.offset(cell, ci);
+                    let [target, up] = grid.neighbours(cell, C[i]);
                     if fixed_solid[target] {
                         let wall = obstacle_q.get(&c.key).copied().unwrap_or(0.5);
                         if wall <= c.q {
@@ -543,7 +542,6 @@ impl Coupling {
                             continue;
                         }
                     }
-                    let up = grid.offset(cell, [-ci[0], -ci[1], -ci[2]]);
                     let upstream = if is_fluid(up) && !table.contains(key(up, i)) {
                         up as u32
                     } else {

@@ -51,8 +51,7 @@ fn check_link(grid: &Grid, solid: &[bool], index: usize, l: &Link) -> Result<usi
     if solid[l.cell as usize] {
         return Err(bad(index, format!("cell {} is solid", l.cell)));
     }
-    let c = C[l.dir as usize];
-    let target = grid.offset(l.cell as usize, c);
+    let [target, up] = grid.neighbours(l.cell as usize, C[l.dir as usize]);
     if l.target as usize != target {
         return Err(bad(
             index,
@@ -60,7 +59,6 @@ fn check_link(grid: &Grid, solid: &[bool], index: usize, l: &Link) -> Result<usi
         ));
     }
     if l.upstream != NO_UPSTREAM {
-        let up = grid.offset(l.cell as usize, [-c[0], -c[1], -c[2]]);
         if l.upstream as usize != up || solid[up] {
             return Err(bad(
                 index,

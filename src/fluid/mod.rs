@@ -82,6 +82,33 @@ impl Grid {
         )
     }
 
+    /// The cells reached from `cell` by a lattice velocity `c` (components -1, 0 or 1) and by
+    /// -c, wrapping periodically: [`Grid::offset`] of both, from one division of the index into
+    /// coordinates and with the wrap of a unit step (a comparison an axis, no general case). The
+    /// link checks and the link assembly ask for both ends of every link, each step.
+    #[inline]
+    pub fn neighbours(&self, cell: usize, c: [i32; 3]) -> [usize; 2] {
+        debug_assert!(
+            c.iter().all(|v| v.abs() <= 1),
+            "a lattice velocity, not {c:?}"
+        );
+        let [x, y, z] = self.coords(cell);
+        let up = |v: usize, d: i32, n: usize| match d {
+            1 if v + 1 == n => 0,
+            -1 if v == 0 => n - 1,
+            _ => v.wrapping_add_signed(d as isize),
+        };
+        let [cx, cy, cz] = c;
+        [
+            self.index(up(x, cx, self.nx), up(y, cy, self.ny), up(z, cz, self.nz)),
+            self.index(
+                up(x, -cx, self.nx),
+                up(y, -cy, self.ny),
+                up(z, -cz, self.nz),
+            ),
+        ]
+    }
+
     /// Bytes of population storage for two copies (the ping-pong pair) at `bytes_per_value`.
     pub fn population_bytes(&self, bytes_per_value: usize) -> u64 {
         2 * Q as u64 * self.cells() as u64 * bytes_per_value as u64
@@ -476,6 +503,24 @@ mod tests {
                     (z as i64 + d[2] as i64).rem_euclid(3) as usize,
                 );
                 assert_eq!(g.offset(cell, d), want, "cell {cell}, offset {d:?}");
+            }
+        }
+    }
+
+    /// Both neighbours along every lattice velocity are those of `offset`, on a grid whose
+    /// axes include a single cell (where c and -c reach the cell itself) and two cells.
+    #[test]
+    fn neighbours_are_the_offsets_both_ways() {
+        for g in [Grid::new(5, 4, 3), Grid::new(1, 2, 7)] {
+            for cell in 0..g.cells() {
+                for c in crate::lattice::C {
+                    let back = [-c[0], -c[1], -c[2]];
+                    assert_eq!(
+                        g.neighbours(cell, c),
+                        [g.offset(cell, c), g.offset(cell, back)],
+                        "cell {cell}, velocity {c:?}"
+                    );
+                }
             }
         }
     }
