@@ -93,10 +93,11 @@ impl Grid {
             "a lattice velocity, not {c:?}"
         );
         let [x, y, z] = self.coords(cell);
-        let up = |v: usize, d: i32, n: usize| match d {
-            1 if v + 1 == n => 0,
-            -1 if v == 0 => n - 1,
-            _ => v.wrapping_add_signed(d as isize),
+        // Branch-free: the step's result is -1, n or in range, each mapped by a select.
+        let up = |v: usize, d: i32, n: usize| {
+            let t = v.wrapping_add_signed(d as isize);
+            let t = if t == n { 0 } else { t };
+            if t == usize::MAX { n - 1 } else { t }
         };
         let [cx, cy, cz] = c;
         [
