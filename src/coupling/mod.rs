@@ -375,6 +375,7 @@ impl Coupling {
         Ok(true)
     }
 
+    #[inline]
     fn velocity_at(bodies: &[BodySurface], o: &Owner) -> DVec3 {
         let v = bodies[o.body as usize].velocities;
         (0..3)

@@ -260,6 +260,7 @@ impl CrossingTable {
 
     /// Keeps `c` if it is the first crossing of its link or nearer than the one kept. The cell
     /// of `c` must lie in the lattice the table was reset for.
+    #[inline]
     pub fn insert(&mut self, c: Crossing) {
         match self.find(c.key) {
             Some(at) => {
