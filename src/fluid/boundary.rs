@@ -10,6 +10,7 @@ use super::{FluidError, Grid, Link, NO_UPSTREAM, NodeChange, UNCOVERED};
 use crate::fluid::COVERED;
 use crate::lattice::{C, Q};
 use rayon::prelude::*;
+use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
 
 /// A link list that passed validation against the solid mask of the moment it was checked.
 /// Constructed only by [`check_fixed_links`] and [`MovingLinkChecker::check`].
@@ -109,10 +110,12 @@ pub fn check_fixed_links(
 }
 
 /// Validates moving links each step without allocating: the per-cell direction bits used to find
-/// duplicates are kept between calls and cleared cell by cell.
+/// duplicates are kept between calls and cleared through the links that set them.
 #[derive(Debug, Default)]
 pub struct MovingLinkChecker {
-    seen: DirectionSet,
+    /// Per cell, the directions of the links seen in this check, a bit each; all zero between
+    /// checks.
+    seen: Vec<AtomicU32>,
 }
 
 impl MovingLinkChecker {
@@ -125,40 +128,68 @@ impl MovingLinkChecker {
         links: &[Link],
         out: &mut CheckedLinks,
     ) -> Result<(), FluidError> {
+        let n = grid.cells();
+        if self.seen.len() != n {
+            self.seen = (0..n).map(|_| AtomicU32::new(0)).collect();
+        }
+        let seen = &self.seen[..];
         // The checks of each link alone run in parallel, over blocks of links (from 4 blocks on;
         // fewer are not worth handing out); the first link that fails is the one reported, as a
         // single pass would. Blocks, because a parallel search item by item tests the shared
-        // best match before every item (see `populations::first_outside`).
+        // best match before every item (see `populations::first_outside`). Each link that
+        // passes marks its direction in its cell's bits as it goes, so that a (cell, direction)
+        // given twice shows in the same pass (a serial pass over every link after it was a
+        // tenth of the deposition cell's coupling); only then does a serial pass look for the
+        // first link that repeats one before it, the one a single pass would report.
         const BLOCK: usize = 1024;
-        if let Some(e) = links
+        let repeated = AtomicBool::new(false);
+        let failed = links
             .par_chunks(BLOCK)
             .enumerate()
             .with_min_len(4)
             .find_map_first(|(k, block)| {
-                block
-                    .iter()
-                    .enumerate()
-                    .find_map(|(j, l)| check_link(grid, solid, k * BLOCK + j, l).err())
+                block.iter().enumerate().find_map(|(j, l)| {
+                    if let Err(e) = check_link(grid, solid, k * BLOCK + j, l) {
+                        return Some(e);
+                    }
+                    let bit = 1 << l.dir;
+                    if seen[l.cell as usize].fetch_or(bit, Ordering::Relaxed) & bit != 0 {
+                        repeated.store(true, Ordering::Relaxed);
+                    }
+                    None
+                })
+            });
+        // Every mark set belongs to a link whose cell is in range; a search that stopped early
+        // set fewer.
+        let clear = |seen: &[AtomicU32]| {
+            links.par_chunks(BLOCK).with_min_len(4).for_each(|block| {
+                for l in block {
+                    if let Some(b) = seen.get(l.cell as usize) {
+                        b.store(0, Ordering::Relaxed);
+                    }
+                }
             })
-        {
+        };
+        clear(seen);
+        if let Some(e) = failed {
             return Err(e);
         }
-        let result = (|| {
-            for (index, l) in links.iter().enumerate() {
-                if !self.seen.insert(grid, l.cell, l.dir) {
-                    return Err(bad(
-                        index,
-                        format!(
-                            "a second moving link from cell {} along direction {}",
-                            l.cell, l.dir
-                        ),
-                    ));
-                }
-            }
-            Ok(())
-        })();
-        self.seen.clear();
-        result?;
+        if repeated.into_inner() {
+            let first = links.iter().position(|l| {
+                let bit = 1 << l.dir;
+                seen[l.cell as usize].fetch_or(bit, Ordering::Relaxed) & bit != 0
+            });
+            clear(seen);
+            let index = first.expect("a repeated link is found again by a serial pass");
+            let l = &links[index];
+            return Err(bad(
+                index,
+                format!(
+                    "a second moving link from cell {} along direction {}",
+                    l.cell, l.dir
+                ),
+            ));
+        }
         out.links.clear();
         out.links.extend_from_slice(links);
         Ok(())
@@ -326,6 +357,8 @@ mod tests {
                 }
             }
         }
+        // A failed check leaves no marks behind: the valid list passes after it.
+        checker.check(&grid, &solid, &links, &mut out).unwrap();
         // A duplicate (cell, direction) is found by the serial pass that follows, and the checker
         // holds no marks afterwards: the valid list passes again.
         let mut twice = links.clone();
