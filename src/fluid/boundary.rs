@@ -59,13 +59,11 @@ fn check_link(grid: &Grid, solid: &[bool], index: usize, l: &Link) -> Result<usi
             format!("target {} should be the neighbour {target}", l.target),
         ));
     }
-    if l.upstream != NO_UPSTREAM {
-        if l.upstream as usize != up || solid[up] {
-            return Err(bad(
-                index,
-                format!("upstream {} should be the fluid cell {up}", l.upstream),
-            ));
-        }
+    if l.upstream != NO_UPSTREAM && (l.upstream as usize != up || solid[up]) {
+        return Err(bad(
+            index,
+            format!("upstream {} should be the fluid cell {up}", l.upstream),
+        ));
     }
     if !(l.q > 0.0 && l.q <= 1.0) {
         return Err(bad(index, format!("q = {} must lie in (0, 1]", l.q)));
