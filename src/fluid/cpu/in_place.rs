@@ -65,7 +65,7 @@ impl Swapped {
 impl Slots for Swapped {
     #[inline(always)]
     fn at(&self, i: usize, cell: usize) -> usize {
-        OPPOSITE[i] * self.cells + self.grid.offset(cell, C[i])
+        OPPOSITE[i] * self.cells + self.grid.neighbours(cell, C[i])[0]
     }
 }
 
