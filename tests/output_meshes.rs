@@ -35,22 +35,13 @@ backend = "cpu"
 /// The meshes of every body of `sim`, cilia first, as the run records them.
 fn meshes(sim: &Simulation) -> Vec<(String, SurfaceMesh)> {
     let solids = sim.solids().expect("the scene has bodies");
-    let bodies = solids
-        .cilia()
-        .iter()
-        .map(|c| (&c.network, &c.fluid_boundary))
-        .chain(
-            solids
-                .particles()
-                .iter()
-                .map(|p| (&p.network, &p.fluid_boundary)),
-        );
-    bodies
+    solids
+        .bodies()
         .zip(solids.body_names())
         .map(|((net, tri), (name, _))| {
             (
                 name,
-                SurfaceMesh::of(net, &Surface::from_triangles(tri.clone())),
+                SurfaceMesh::of(net, &Surface::from_triangles(tri.to_vec())),
             )
         })
         .collect()
@@ -104,12 +95,7 @@ fn recorded_meshes_read_back_as_the_bodies_surfaces_and_the_sidecar_names_every_
     // body's closed surface, and every position is the node's, bit for bit (f64 written as f64).
     let file = hdf5::File::open(&path)?;
     let solids = sim.solids().context("bodies")?;
-    let boundaries: Vec<&Vec<[u32; 3]>> = solids
-        .cilia()
-        .iter()
-        .map(|c| &c.fluid_boundary)
-        .chain(solids.particles().iter().map(|p| &p.fluid_boundary))
-        .collect();
+    let boundaries: Vec<&[[u32; 3]]> = solids.bodies().map(|(_, tri)| tri).collect();
     assert_eq!(boundaries.len(), 2, "one cilium and one particle");
     for (b, boundary) in boundaries.iter().enumerate() {
         let nodes: Vec<u32> = file

@@ -165,18 +165,9 @@ impl Output {
         let Some(solids) = sim.solids() else {
             return Ok(());
         };
-        let bodies = solids
-            .cilia()
-            .iter()
-            .map(|c| (&c.network, &c.fluid_boundary))
-            .chain(
-                solids
-                    .particles()
-                    .iter()
-                    .map(|p| (&p.network, &p.fluid_boundary)),
-            );
-        let meshes: Vec<SurfaceMesh> = bodies
-            .map(|(net, tri)| SurfaceMesh::of(net, &Surface::from_triangles(tri.clone())))
+        let meshes: Vec<SurfaceMesh> = solids
+            .bodies()
+            .map(|(net, tri)| SurfaceMesh::of(net, &Surface::from_triangles(tri.to_vec())))
             .collect();
         let names = solids.body_names();
         let views: Vec<BodyMesh> = meshes

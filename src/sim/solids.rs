@@ -245,16 +245,24 @@ impl SolidStage {
             .chain(self.particles.iter().map(|p| &p.network))
     }
 
+    /// Every body's spring network and the closed surface the fluid sees (its triangles), cilia
+    /// first, then particles: the order of every per-body list of the run.
+    pub fn bodies(&self) -> impl Iterator<Item = (&SpringNetwork, &[[u32; 3]])> {
+        self.cilia
+            .iter()
+            .map(|c| (&c.network, &c.fluid_boundary[..]))
+            .chain(
+                self.particles
+                    .iter()
+                    .map(|p| (&p.network, &p.fluid_boundary[..])),
+            )
+    }
+
     /// Every body's closed surface at the current positions, cilia first, then particles, in
     /// place of what `out` held: what the fluid coupling builds its links on.
     pub fn surfaces_into<'a>(&'a self, out: &mut Vec<BodySurface<'a>>) {
-        let triangles = self
-            .cilia
-            .iter()
-            .map(|c| &c.fluid_boundary)
-            .chain(self.particles.iter().map(|p| &p.fluid_boundary));
         out.clear();
-        out.extend(self.networks().zip(triangles).map(|(n, t)| BodySurface {
+        out.extend(self.bodies().map(|(n, t)| BodySurface {
             positions: n.positions(),
             velocities: n.velocities(),
             triangles: t,
