@@ -54,7 +54,33 @@ pub fn open(plan: &Plan, src: &SceneSource, sim: &Simulation, force: bool) -> Re
     })
 }
 
+/// The recorder of an unfinished run, locked for one write.
+struct Locked<'a>(MutexGuard<'a, Option<Recorder>>);
+
+impl std::ops::Deref for Locked<'_> {
+    type Target = Recorder;
+
+    fn deref(&self) -> &Recorder {
+        self.0
+            .as_ref()
+            .expect("the recorder should be open until finish")
+    }
+}
+
+impl std::ops::DerefMut for Locked<'_> {
+    fn deref_mut(&mut self) -> &mut Recorder {
+        self.0
+            .as_mut()
+            .expect("the recorder should be open until finish")
+    }
+}
+
 impl Output {
+    /// The recorder, locked: every record's write goes through it.
+    fn locked(&self) -> Locked<'_> {
+        Locked(lock(&self.recorder))
+    }
+
     /// What a hard stop does with the file (see `cli::stop`): waits up to `wait` for the
     /// lock, takes the recorder and writes the final status. `false` if a write held the
     /// lock all that time.
@@ -90,10 +116,7 @@ impl Output {
     }
 
     pub fn diagnostics(&mut self, d: &Diagnostics) -> Result<()> {
-        let mut guard = lock(&self.recorder);
-        let r = guard
-            .as_mut()
-            .expect("the recorder should be open until finish");
+        let mut r = self.locked();
         r.append_diagnostics(&Row {
             step: d.step,
             time: d.step as f64,
@@ -117,10 +140,7 @@ impl Output {
                 }
             }
         }
-        let mut guard = lock(&self.recorder);
-        let r = guard
-            .as_mut()
-            .expect("the recorder should be open until finish");
+        let mut r = self.locked();
         r.write_snapshot(step, step as f64, &density, &velocity)?;
         Ok(())
     }
@@ -131,10 +151,7 @@ impl Output {
         let Some(solids) = sim.solids() else {
             return Ok(());
         };
-        let mut guard = lock(&self.recorder);
-        let r = guard
-            .as_mut()
-            .expect("the recorder should be open until finish");
+        let mut r = self.locked();
         r.append_series("bodies", "step", &[sim.step_count() as f64])?;
         if !solids.cilia().is_empty() {
             r.append_series("bodies/cilia", "tip_position", &solids.tip_positions())?;
@@ -183,10 +200,7 @@ impl Output {
             })
             .collect();
         let step = sim.step_count();
-        let mut guard = lock(&self.recorder);
-        let r = guard
-            .as_mut()
-            .expect("the recorder should be open until finish");
+        let mut r = self.locked();
         r.write_meshes(step, step as f64, &views)?;
         Ok(())
     }
@@ -194,10 +208,7 @@ impl Output {
     /// The normalisation of the measurements and the planes and tracers they hold, as
     /// attributes of /measurements and its groups.
     pub fn measurement_setup(&mut self, m: &Measurements) -> Result<()> {
-        let mut guard = lock(&self.recorder);
-        let r = guard
-            .as_mut()
-            .expect("the recorder should be open until finish");
+        let mut r = self.locked();
         r.set_attributes(
             "measurements",
             &m.scales().attributes(m.plan().transient_periods),
@@ -223,10 +234,7 @@ impl Output {
 
     /// The records of one step and the averages so far.
     pub fn measurements(&mut self, records: &StepRecords, summary: &Summary) -> Result<()> {
-        let mut guard = lock(&self.recorder);
-        let r = guard
-            .as_mut()
-            .expect("the recorder should be open until finish");
+        let mut r = self.locked();
         for p in &records.periods {
             for (name, row) in p.rows() {
                 r.append_series("measurements/periods", name, &row)?;
@@ -248,10 +256,7 @@ impl Output {
 
     /// The tracer positions of every seeded plane, one row per record.
     pub fn tracers(&mut self, step: u64, planes: &[Vec<[f64; 3]>]) -> Result<()> {
-        let mut guard = lock(&self.recorder);
-        let r = guard
-            .as_mut()
-            .expect("the recorder should be open until finish");
+        let mut r = self.locked();
         r.append_series("measurements/tracers", "step", &[step as f64])?;
         // A plane whose every seed fell inside a body has no tracers to record.
         for (k, x) in planes.iter().enumerate().filter(|(_, x)| !x.is_empty()) {
