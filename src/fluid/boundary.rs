@@ -82,7 +82,7 @@ pub fn check_fixed_links(
     solid: &[bool],
     links: &[Link],
 ) -> Result<CheckedLinks, FluidError> {
-    let mut seen = DirectionSet::default();
+    let seen = direction_bits(grid.cells());
     for (index, l) in links.iter().enumerate() {
         let target = check_link(grid, solid, index, l)?;
         if !solid[target] {
@@ -91,7 +91,7 @@ pub fn check_fixed_links(
                 format!("target {target} of a fixed link should be solid"),
             ));
         }
-        if !seen.insert(grid, l.cell, l.dir) {
+        if mark(&seen, l) {
             return Err(bad(
                 index,
                 format!(
@@ -101,7 +101,6 @@ pub fn check_fixed_links(
             ));
         }
     }
-    seen.clear();
     Ok(CheckedLinks {
         links: links.to_vec(),
     })
@@ -128,7 +127,7 @@ impl MovingLinkChecker {
     ) -> Result<(), FluidError> {
         let n = grid.cells();
         if self.seen.len() != n {
-            self.seen = (0..n).map(|_| AtomicU32::new(0)).collect();
+            self.seen = direction_bits(n);
         }
         let seen = &self.seen[..];
         // The checks of each link alone run in parallel, over blocks of links (from 4 blocks on;
@@ -150,8 +149,7 @@ impl MovingLinkChecker {
                     if let Err(e) = check_link(grid, solid, k * BLOCK + j, l) {
                         return Some(e);
                     }
-                    let bit = 1 << l.dir;
-                    if seen[l.cell as usize].fetch_or(bit, Ordering::Relaxed) & bit != 0 {
+                    if mark(seen, l) {
                         repeated.store(true, Ordering::Relaxed);
                     }
                     None
@@ -159,7 +157,7 @@ impl MovingLinkChecker {
             });
         // Every mark set belongs to a link whose cell is in range; a search that stopped early
         // set fewer.
-        let clear = |seen: &[AtomicU32]| {
+        let clear = || {
             links.par_chunks(BLOCK).with_min_len(4).for_each(|block| {
                 for l in block {
                     if let Some(b) = seen.get(l.cell as usize) {
@@ -168,16 +166,13 @@ impl MovingLinkChecker {
                 }
             })
         };
-        clear(seen);
+        clear();
         if let Some(e) = failed {
             return Err(e);
         }
         if repeated.into_inner() {
-            let first = links.iter().position(|l| {
-                let bit = 1 << l.dir;
-                seen[l.cell as usize].fetch_or(bit, Ordering::Relaxed) & bit != 0
-            });
-            clear(seen);
+            let first = links.iter().position(|l| mark(seen, l));
+            clear();
             let index = first.expect("a repeated link is found again by a serial pass");
             let l = &links[index];
             return Err(bad(
@@ -194,35 +189,16 @@ impl MovingLinkChecker {
     }
 }
 
-/// Per-cell bits of the directions seen, allocated on first use and cleared by the cells touched.
-#[derive(Debug, Default)]
-struct DirectionSet {
-    bits: Vec<u32>,
-    touched: Vec<u32>,
+/// Per-cell bits of the link directions seen, all clear, for `cells` cells.
+fn direction_bits(cells: usize) -> Vec<AtomicU32> {
+    (0..cells).map(|_| AtomicU32::new(0)).collect()
 }
 
-impl DirectionSet {
-    /// Marks (cell, dir); false if it was already marked.
-    fn insert(&mut self, grid: &Grid, cell: u32, dir: u32) -> bool {
-        if self.bits.len() != grid.cells() {
-            self.bits = vec![0; grid.cells()];
-        }
-        let b = &mut self.bits[cell as usize];
-        if *b == 0 {
-            self.touched.push(cell);
-        }
-        let mask = 1u32 << dir;
-        let fresh = *b & mask == 0;
-        *b |= mask;
-        fresh
-    }
-
-    fn clear(&mut self) {
-        for &c in &self.touched {
-            self.bits[c as usize] = 0;
-        }
-        self.touched.clear();
-    }
+/// Marks the direction of link `l` (whose cell must be in range) in its cell's bits, and whether
+/// it was marked already: a second link along the same (cell, direction).
+fn mark(seen: &[AtomicU32], l: &Link) -> bool {
+    let bit = 1 << l.dir;
+    seen[l.cell as usize].fetch_or(bit, Ordering::Relaxed) & bit != 0
 }
 
 /// Validates node changes against the mask before they are applied: a covered cell is fluid now,
@@ -312,6 +288,40 @@ mod tests {
 
     /// The first bad link is the one reported, with its reason, wherever it lies among the blocks
     /// of the parallel check and whatever bad links follow it; valid links pass and are stored.
+    /// Fixed links into a solid plane pass; one given twice is reported at its second place.
+    #[test]
+    fn a_fixed_link_given_twice_is_refused_at_its_second_place() {
+        let grid = Grid::new(6, 5, 4);
+        let solid: Vec<bool> = (0..grid.cells()).map(|c| grid.coords(c)[0] == 0).collect();
+        let dir = C
+            .iter()
+            .position(|&c| c == [-1, 0, 0])
+            .expect("the -x direction");
+        let links: Vec<Link> = (0..grid.cells())
+            .filter(|&c| grid.coords(c)[0] == 1)
+            .map(|cell| {
+                let [target, up] = grid.neighbours(cell, C[dir]);
+                Link {
+                    cell: cell as u32,
+                    dir: dir as u32,
+                    upstream: up as u32,
+                    target: target as u32,
+                    wall_velocity: [0.0; 3],
+                    q: 0.5,
+                }
+            })
+            .collect();
+        let checked = check_fixed_links(&grid, &solid, &links).unwrap();
+        assert_eq!(checked.as_slice(), &links[..]);
+        let mut twice = links.clone();
+        twice.insert(7, links[3]);
+        let err = check_fixed_links(&grid, &solid, &twice).unwrap_err();
+        assert!(
+            matches!(&err, FluidError::BadLink { index: 7, reason } if reason.contains("second")),
+            "{err}"
+        );
+    }
+
     #[test]
     fn the_moving_link_check_reports_the_first_bad_link() {
         let (grid, solid, links) = setup();
