@@ -69,17 +69,6 @@ impl Slots for Swapped {
     }
 }
 
-/// The index of cell (x, y, z) + `sign` c_i, wrapped periodically.
-#[inline(always)]
-fn neighbour(grid: &Grid, [x, y, z]: [usize; 3], i: usize, sign: i64) -> usize {
-    let c = C[i];
-    grid.index(
-        wrap(x as i64 + sign * c[0] as i64, grid.nx),
-        wrap(y as i64 + sign * c[1] as i64, grid.ny),
-        wrap(z as i64 + sign * c[2] as i64, grid.nz),
-    )
-}
-
 /// One step in place: every fluid cell of `g` reads its f_i(x) from the slots of the arrangement
 /// the lattice is in (`swapped`), collides (with the step's thermal noise when given) and writes
 /// f*_i(x) back into the slots it read, which leaves the lattice in the other arrangement. Solid
@@ -286,9 +275,8 @@ pub fn align<T: Real>(grid: &Grid, g: &mut [T]) {
     let n = grid.cells();
     assert_eq!(g.len(), Q * n, "19 populations per cell");
     let ptr = SharedMut::new(g.as_mut_ptr());
-    let (nx, ny) = (grid.nx, grid.ny);
-    (0..ny * grid.nz).into_par_iter().for_each(|row| {
-        let (y, z) = (row % ny, row / ny);
+    let nx = grid.nx;
+    (0..grid.ny * grid.nz).into_par_iter().for_each(|row| {
         for x in 0..nx {
             let cell = x + nx * row;
             for i in 1..Q {
@@ -296,7 +284,7 @@ pub fn align<T: Real>(grid: &Grid, g: &mut [T]) {
                 if o < i {
                     continue;
                 }
-                let there = o * n + neighbour(grid, [x, y, z], i, 1);
+                let there = o * n + grid.neighbours(cell, C[i])[0];
                 // SAFETY: the pair {(x, i), (x + c_i, o)} with i < o is this cell's alone: the
                 // second slot is the first of no pair, and the second of only this one.
                 unsafe { std::ptr::swap(ptr.get().add(i * n + cell), ptr.get().add(there)) };
