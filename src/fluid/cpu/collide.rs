@@ -77,7 +77,7 @@ pub(crate) fn cc_dot<T: Real>(i: usize, p: [T; 6]) -> T {
     let diagonal = signed_sum([(s[0], p[0]), (s[1], p[1]), (s[2], p[2])]);
     let off = signed_sum([(s[3], p[3]), (s[4], p[4]), (s[5], p[5])]);
     match (diagonal, off) {
-        (Some(d), Some(o)) => d + T::of(2.0) * o,
+        (Some(d), Some(o)) => T::of(2.0).mul_add(o, d),
         (Some(d), None) => d,
         (None, Some(o)) => T::of(2.0) * o,
         (None, None) => T::zero(),
@@ -126,19 +126,19 @@ pub fn collide_two_rate<T: Real>(g: &mut [T; Q], wp: T, wm: T, rho0: T, force: [
         (j[1] + half * force[1]) / rho,
         (j[2] + half * force[2]) / rho,
     ];
-    let uu = u[0] * u[0] + u[1] * u[1] + u[2] * u[2];
-    let uf = u[0] * force[0] + u[1] * force[1] + u[2] * force[2];
+    let uu = u[2].mul_add(u[2], u[1].mul_add(u[1], u[0] * u[0]));
+    let uf = u[2].mul_add(force[2], u[1].mul_add(force[1], u[0] * force[0]));
     let rates = TwoRateRates::new(wp, wm);
 
     // Without a body force the source terms are zeros, and are left out: adding them would change
     // no value but the sign of a zero.
     let forced = is_forced(force);
-    let a = drho + rho * (T::of(-1.5) * uu);
+    let a = rho.mul_add(T::of(-1.5) * uu, drho);
     let suf = T::of(-3.0) * uf;
     let w0 = T::of(W[0]);
-    g[0] = g[0] - wp * (g[0] - w0 * a);
+    g[0] = (-wp).mul_add((-w0).mul_add(a, g[0]), g[0]);
     if forced {
-        g[0] = g[0] + rates.fp * w0 * suf;
+        g[0] = (rates.fp * w0).mul_add(suf, g[0]);
     }
 
     let mut i = 1;
@@ -149,14 +149,16 @@ pub fn collide_two_rate<T: Real>(g: &mut [T; Q], wp: T, wm: T, rho0: T, force: [
         let cu = dot_c(i, u);
         let s = g[i] + g[o];
         let d = g[i] - g[o];
-        let mut even = c.quad * cu;
-        let mut odd = c.lin * cu;
-        if forced {
-            even = even + source.even;
-            odd = odd + source.odd;
-        }
-        let even = c.base + cu * even - rates.hp * s;
-        let odd = odd - rates.hm * d;
+        let (even, odd) = if forced {
+            (
+                c.quad.mul_add(cu, source.even),
+                c.lin.mul_add(cu, source.odd),
+            )
+        } else {
+            (c.quad * cu, c.lin * cu)
+        };
+        let even = (-rates.hp).mul_add(s, cu.mul_add(even, c.base));
+        let odd = (-rates.hm).mul_add(d, odd);
         g[i] = g[i] + even + odd;
         g[o] = g[o] + even - odd;
         i += 2;
@@ -205,7 +207,7 @@ impl<T: Real> TwoRateWeight<T> {
     pub fn new(r: &TwoRateRates<T>, w: T, a: T, rho: T, suf: T, forced: bool) -> Self {
         let mut base = (r.wp * w) * a;
         if forced {
-            base = base + (r.fp * w) * suf;
+            base = (r.fp * w).mul_add(suf, base);
         }
         TwoRateWeight {
             base,
@@ -230,6 +232,40 @@ impl<T: Real> TwoRateSource<T> {
             even: ((T::of(9.0) * r.fp) * w) * cf,
             odd: ((T::of(3.0) * r.fm) * w) * cf,
         }
+    }
+}
+
+/// The factors of Ladd's relaxed second moment: 1 + lambda of the traceless (shear) and trace
+/// (bulk) parts of the non-equilibrium stress, and 1 + lambda / 2 of the force's.
+#[derive(Clone, Copy)]
+pub(crate) struct LaddRates<T> {
+    shear: T,
+    bulk: T,
+    shear_f: T,
+    bulk_f: T,
+}
+
+impl<T: Real> LaddRates<T> {
+    #[inline(always)]
+    pub fn new(ls: T, lb: T) -> Self {
+        let half = T::of(0.5);
+        LaddRates {
+            shear: T::one() + ls,
+            bulk: T::one() + lb,
+            shear_f: T::one() + half * ls,
+            bulk_f: T::one() + half * lb,
+        }
+    }
+
+    /// One component of the post-collision second moment less rho c_s^2 I, from rho u u,
+    /// the non-equilibrium stress, the force's u F + F u and the two trace thirds (zero off
+    /// the diagonal), each term added to the sum before it in one fused multiply-add.
+    #[inline(always)]
+    pub fn post(&self, rho_uu: T, neq: T, uf: T, iso_n: T, iso_f: T) -> T {
+        let sum = self.shear.mul_add(neq - iso_n, rho_uu);
+        let sum = self.bulk.mul_add(iso_n, sum);
+        let sum = self.shear_f.mul_add(uf - iso_f, sum);
+        self.bulk_f.mul_add(iso_f, sum)
     }
 }
 
@@ -274,22 +310,19 @@ pub fn collide_ladd<T: Real>(g: &mut [T; Q], ls: T, lb: T, rho0: T, force: [T; 3
         T::of(2.0) * u[0] * force[0],
         T::of(2.0) * u[1] * force[1],
         T::of(2.0) * u[2] * force[2],
-        u[0] * force[1] + u[1] * force[0],
-        u[0] * force[2] + u[2] * force[0],
-        u[1] * force[2] + u[2] * force[1],
+        u[1].mul_add(force[0], u[0] * force[1]),
+        u[2].mul_add(force[0], u[0] * force[2]),
+        u[2].mul_add(force[1], u[1] * force[2]),
     ];
     // Non-equilibrium stress, split into trace and traceless parts.
     let mut neq = [T::zero(); 6];
     for k in 0..6 {
         let iso = if k < 3 { drho * third } else { T::zero() };
-        neq[k] = p[k] - iso - rho * uu[k];
+        neq[k] = (-rho).mul_add(uu[k], p[k] - iso);
     }
     let tr = neq[0] + neq[1] + neq[2];
     let tr_f = uf[0] + uf[1] + uf[2];
-    let shear = T::one() + ls;
-    let bulk = T::one() + lb;
-    let shear_f = T::one() + half * ls;
-    let bulk_f = T::one() + half * lb;
+    let relaxed = LaddRates::new(ls, lb);
     // Post-collision second moment minus rho c_s^2 I.
     let mut post = [T::zero(); 6];
     for k in 0..6 {
@@ -298,24 +331,20 @@ pub fn collide_ladd<T: Real>(g: &mut [T; Q], ls: T, lb: T, rho0: T, force: [T; 3
         } else {
             (T::zero(), T::zero())
         };
-        post[k] = rho * uu[k]
-            + shear * (neq[k] - iso_n)
-            + bulk * iso_n
-            + shear_f * (uf[k] - iso_f)
-            + bulk_f * iso_f;
+        post[k] = relaxed.post(rho * uu[k], neq[k], uf[k], iso_n, iso_f);
     }
     let post_tr = post[0] + post[1] + post[2];
     let js = [j[0] + force[0], j[1] + force[1], j[2] + force[2]];
     // The rebuild w_i [drho + 3 c_i . j* + 4.5 c_i c_i : P - 1.5 tr P], a pair of opposite
     // directions at a time: c_i c_i : P is the pair's, c_i . j* changes sign, so the pair shares
     // its even part and the odd part is added to one and subtracted from the other.
-    let even0 = drho - T::of(1.5) * post_tr;
+    let even0 = T::of(-1.5).mul_add(post_tr, drho);
     g[0] = T::of(W[0]) * even0;
     let mut i = 1;
     while i < Q {
         let o = OPPOSITE[i];
         let w = T::of(W[i]);
-        let even = even0 + T::of(4.5) * cc_dot(i, post);
+        let even = T::of(4.5).mul_add(cc_dot(i, post), even0);
         let odd = T::of(3.0) * dot_c(i, js);
         g[i] = w * (even + odd);
         g[o] = w * (even - odd);

@@ -10,7 +10,9 @@
 //! the test tests/fluid_cpu_fast_path.rs compares the two.
 
 use super::Real;
-use super::collide::{TwoRateRates, TwoRateSource, TwoRateWeight, mrt_equilibrium_moments};
+use super::collide::{
+    LaddRates, TwoRateRates, TwoRateSource, TwoRateWeight, mrt_equilibrium_moments,
+};
 use crate::lattice::{C, CC, MOMENTS, MRT_BASIS, MRT_NORMS, MRT_ODD, OPPOSITE, Q, W};
 
 /// One value per lane.
@@ -92,17 +94,19 @@ fn collide_two_rate<T: Real, const L: usize, const FORCED: bool>(
     let (drho, j) = moments(g);
     let rho = lanes::<T, L>(|l| rho0 + drho[l]);
     let u = velocity(&j, &rho, force);
-    let uu = lanes::<T, L>(|l| u[0][l] * u[0][l] + u[1][l] * u[1][l] + u[2][l] * u[2][l]);
-    let uf = lanes::<T, L>(|l| u[0][l] * force[0] + u[1][l] * force[1] + u[2][l] * force[2]);
+    let uu =
+        lanes::<T, L>(|l| u[2][l].mul_add(u[2][l], u[1][l].mul_add(u[1][l], u[0][l] * u[0][l])));
+    let uf =
+        lanes::<T, L>(|l| u[2][l].mul_add(force[2], u[1][l].mul_add(force[1], u[0][l] * force[0])));
     let rates = TwoRateRates::new(wp, wm);
-    let a = lanes::<T, L>(|l| drho[l] + rho[l] * (T::of(-1.5) * uu[l]));
+    let a = lanes::<T, L>(|l| rho[l].mul_add(T::of(-1.5) * uu[l], drho[l]));
     let suf = lanes::<T, L>(|l| T::of(-3.0) * uf[l]);
 
     let w0 = T::of(W[0]);
     for l in 0..L {
-        let relaxed = g[0][l] - wp * (g[0][l] - w0 * a[l]);
+        let relaxed = (-wp).mul_add((-w0).mul_add(a[l], g[0][l]), g[0][l]);
         g[0][l] = if FORCED {
-            relaxed + rates.fp * w0 * suf[l]
+            (rates.fp * w0).mul_add(suf[l], relaxed)
         } else {
             relaxed
         };
@@ -112,19 +116,12 @@ fn collide_two_rate<T: Real, const L: usize, const FORCED: bool>(
     const AXIS: usize = 1;
     const DIAGONAL: usize = 7;
     const { assert!(W[AXIS] != W[DIAGONAL] && C[DIAGONAL][0] != 0 && C[DIAGONAL][1] != 0) };
-    let shared = [AXIS, DIAGONAL].map(|k| {
-        let w = T::of(W[k]);
-        let mut base = [T::zero(); L];
-        let mut quad = [T::zero(); L];
-        let mut lin = [T::zero(); L];
-        for l in 0..L {
-            let c = TwoRateWeight::new(&rates, w, a[l], rho[l], suf[l], FORCED);
-            base[l] = c.base;
-            quad[l] = c.quad;
-            lin[l] = c.lin;
-        }
-        (base, quad, lin)
-    });
+    // Called, not mapped over the two weights: `array::map` left its closure a function of its
+    // own, compiled without the row's instruction set (its `mul_add` became calls of `fmaf`).
+    let shared = [
+        weight_terms::<T, L, FORCED>(&rates, T::of(W[AXIS]), &a, &rho, &suf),
+        weight_terms::<T, L, FORCED>(&rates, T::of(W[DIAGONAL]), &a, &rho, &suf),
+    ];
 
     each!(i in [1, 3, 5, 7, 9, 11, 13, 15, 17] {
         let o = OPPOSITE[i];
@@ -134,18 +131,38 @@ fn collide_two_rate<T: Real, const L: usize, const FORCED: bool>(
             let cu = dot_c(i, &u, l);
             let s = g[i][l] + g[o][l];
             let d = g[i][l] - g[o][l];
-            let mut even = quad[l] * cu;
-            let mut odd = lin[l] * cu;
-            if FORCED {
-                even = even + source.even;
-                odd = odd + source.odd;
-            }
-            let even = base[l] + cu * even - rates.hp * s;
-            let odd = odd - rates.hm * d;
+            let (even, odd) = if FORCED {
+                (quad[l].mul_add(cu, source.even), lin[l].mul_add(cu, source.odd))
+            } else {
+                (quad[l] * cu, lin[l] * cu)
+            };
+            let even = (-rates.hp).mul_add(s, cu.mul_add(even, base[l]));
+            let odd = (-rates.hm).mul_add(d, odd);
             g[i][l] = g[i][l] + even + odd;
             g[o][l] = g[o][l] + even - odd;
         }
     });
+}
+
+/// `collide::TwoRateWeight` of every lane, for the pairs of weight `w`: (base, quad, lin).
+#[inline(always)]
+fn weight_terms<T: Real, const L: usize, const FORCED: bool>(
+    rates: &TwoRateRates<T>,
+    w: T,
+    a: &Lanes<T, L>,
+    rho: &Lanes<T, L>,
+    suf: &Lanes<T, L>,
+) -> (Lanes<T, L>, Lanes<T, L>, Lanes<T, L>) {
+    let mut base = [T::zero(); L];
+    let mut quad = [T::zero(); L];
+    let mut lin = [T::zero(); L];
+    for l in 0..L {
+        let c = TwoRateWeight::new(rates, w, a[l], rho[l], suf[l], FORCED);
+        base[l] = c.base;
+        quad[l] = c.quad;
+        lin[l] = c.lin;
+    }
+    (base, quad, lin)
 }
 
 /// Twin of `collide::collide_ladd` (Ladd's operator with a Guo-type force).
@@ -157,7 +174,6 @@ fn collide_ladd<T: Real, const L: usize>(
     rho0: T,
     force: [T; 3],
 ) {
-    let half = T::of(0.5);
     let third = T::of(1.0 / 3.0);
     let (drho, j) = moments(g);
     // Second moment of the deviations: Pi - rho_0 c_s^2 I. Order xx, yy, zz, xy, xz, yz.
@@ -189,24 +205,21 @@ fn collide_ladd<T: Real, const L: usize>(
         lanes::<T, L>(|l| two * u[0][l] * force[0]),
         lanes::<T, L>(|l| two * u[1][l] * force[1]),
         lanes::<T, L>(|l| two * u[2][l] * force[2]),
-        lanes::<T, L>(|l| u[0][l] * force[1] + u[1][l] * force[0]),
-        lanes::<T, L>(|l| u[0][l] * force[2] + u[2][l] * force[0]),
-        lanes::<T, L>(|l| u[1][l] * force[2] + u[2][l] * force[1]),
+        lanes::<T, L>(|l| u[1][l].mul_add(force[0], u[0][l] * force[1])),
+        lanes::<T, L>(|l| u[2][l].mul_add(force[0], u[0][l] * force[2])),
+        lanes::<T, L>(|l| u[2][l].mul_add(force[1], u[1][l] * force[2])),
     ];
     // Non-equilibrium stress, split into trace and traceless parts.
     let mut neq = [[T::zero(); L]; 6];
     each!(k in [0, 1, 2, 3, 4, 5] {
         for l in 0..L {
             let iso = if k < 3 { drho[l] * third } else { T::zero() };
-            neq[k][l] = p[k][l] - iso - rho[l] * uu[k][l];
+            neq[k][l] = (-rho[l]).mul_add(uu[k][l], p[k][l] - iso);
         }
     });
     let tr = lanes::<T, L>(|l| neq[0][l] + neq[1][l] + neq[2][l]);
     let tr_f = lanes::<T, L>(|l| uf[0][l] + uf[1][l] + uf[2][l]);
-    let shear = T::one() + ls;
-    let bulk = T::one() + lb;
-    let shear_f = T::one() + half * ls;
-    let bulk_f = T::one() + half * lb;
+    let relaxed = LaddRates::new(ls, lb);
     // Post-collision second moment minus rho c_s^2 I.
     let mut post = [[T::zero(); L]; 6];
     each!(k in [0, 1, 2, 3, 4, 5] {
@@ -216,11 +229,7 @@ fn collide_ladd<T: Real, const L: usize>(
             } else {
                 (T::zero(), T::zero())
             };
-            post[k][l] = rho[l] * uu[k][l]
-                + shear * (neq[k][l] - iso_n)
-                + bulk * iso_n
-                + shear_f * (uf[k][l] - iso_f)
-                + bulk_f * iso_f;
+            post[k][l] = relaxed.post(rho[l] * uu[k][l], neq[k][l], uf[k][l], iso_n, iso_f);
         }
     });
     let post_tr = lanes::<T, L>(|l| post[0][l] + post[1][l] + post[2][l]);
@@ -230,7 +239,7 @@ fn collide_ladd<T: Real, const L: usize>(
         lanes::<T, L>(|l| j[2][l] + force[2]),
     ];
     // The rebuild a pair of opposite directions at a time, as `collide::collide_ladd` does it.
-    let even0 = lanes::<T, L>(|l| drho[l] - T::of(1.5) * post_tr[l]);
+    let even0 = lanes::<T, L>(|l| T::of(-1.5).mul_add(post_tr[l], drho[l]));
     let w0 = T::of(W[0]);
     for l in 0..L {
         g[0][l] = w0 * even0[l];
@@ -241,7 +250,7 @@ fn collide_ladd<T: Real, const L: usize>(
         for l in 0..L {
             // Written out: `array::map` was left a call per lane and direction at opt-level 2.
             let p = [post[0][l], post[1][l], post[2][l], post[3][l], post[4][l], post[5][l]];
-            let even = even0[l] + T::of(4.5) * super::collide::cc_dot(i, p);
+            let even = T::of(4.5).mul_add(super::collide::cc_dot(i, p), even0[l]);
             let odd = T::of(3.0) * dot_c(i, &js, l);
             g[i][l] = w * (even + odd);
             g[o][l] = w * (even - odd);

@@ -11,7 +11,7 @@
 //! (`tests/fluid_in_place.rs`), in half the memory.
 
 use super::collide_lanes::{Chunk, ChunkCollision};
-use super::stream_collide::{StepNoise, WithOperator, with_operator};
+use super::stream_collide::{Isa, StepNoise, WithOperator, with_operator};
 use super::{Real, SharedMut};
 use crate::fluid::{Grid, Relaxation, wrap};
 use crate::lattice::{C, OPPOSITE, Q};
@@ -141,6 +141,7 @@ fn rows<T: Real, K: ChunkCollision<T>, const L: usize>(
         let zz = wrap(z as i64 + sign * c[2] as i64, nz);
         (nx * (yy + ny * zz), sign * c[0] as i64)
     };
+    let isa = Isa::detect();
     (0..ny * nz).into_par_iter().for_each_init(
         || vec![T::zero(); Q * nx],
         |buf, row| {
@@ -166,7 +167,16 @@ fn rows<T: Real, K: ChunkCollision<T>, const L: usize>(
                 let from = unsafe { std::slice::from_raw_parts(ptr.get().add(base), nx) };
                 shifted_copy(from, out, dx);
             }
-            collide_row::<T, K, L>(buf, nx, cells, nx * row, op);
+            match isa {
+                Isa::Baseline => collide_row::<T, K, L>(buf, nx, cells, nx * row, op),
+                // SAFETY (both): `detect` found the instruction set on this CPU.
+                #[cfg(target_arch = "x86_64")]
+                Isa::Avx2 => unsafe { collide_row_avx2::<T, K, L>(buf, nx, cells, nx * row, op) },
+                #[cfg(all(target_arch = "x86_64", not(debug_assertions)))]
+                Isa::Avx512 => unsafe {
+                    collide_row_avx512::<T, K, L>(buf, nx, cells, nx * row, op)
+                },
+            }
             // Out: f*_i(x) to the slots read. Aligned: (x + c_i, opposite(i)); swapped: (x, i).
             for i in 0..Q {
                 let values = &buf[i * nx..(i + 1) * nx];
@@ -228,6 +238,7 @@ fn shifted_copy<T: Copy>(from: &[T], to: &mut [T], dx: i64) {
 /// the one before are computed from whatever they hold and not written back; a fluid cell's
 /// values are those of the scalar `collide` and `add_noise` to the bit
 /// (`tests/fluid_cpu_fast_path.rs`).
+#[inline(always)]
 fn collide_row<T: Real, K: ChunkCollision<T>, const L: usize>(
     buf: &mut [T],
     nx: usize,
@@ -266,6 +277,32 @@ fn collide_row<T: Real, K: ChunkCollision<T>, const L: usize>(
         }
         x0 = end;
     }
+}
+
+/// `collide_row` compiled for AVX2 and FMA, as the two-lattice kernel's row (`Isa`).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn collide_row_avx2<T: Real, K: ChunkCollision<T>, const L: usize>(
+    buf: &mut [T],
+    nx: usize,
+    cells: &[bool],
+    first: usize,
+    op: &K,
+) {
+    collide_row::<T, K, L>(buf, nx, cells, first, op);
+}
+
+/// `collide_row` compiled for AVX-512.
+#[cfg(all(target_arch = "x86_64", not(debug_assertions)))]
+#[target_feature(enable = "avx512f")]
+fn collide_row_avx512<T: Real, K: ChunkCollision<T>, const L: usize>(
+    buf: &mut [T],
+    nx: usize,
+    cells: &[bool],
+    first: usize,
+    op: &K,
+) {
+    collide_row::<T, K, L>(buf, nx, cells, first, op);
 }
 
 /// Turns a swapped lattice aligned, or an aligned one swapped: the slots (x, i) and

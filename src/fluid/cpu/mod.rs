@@ -349,9 +349,10 @@ impl<T: Real> FluidSolver for CpuFluid<T> {
     fn describe(&self) -> String {
         let lattices = self.streaming.described();
         format!(
-            "cpu ({}{lattices}, {} threads)",
+            "cpu ({}{lattices}, {} threads, {})",
             T::NAME,
-            rayon::current_num_threads()
+            rayon::current_num_threads(),
+            stream_collide::Isa::described()
         )
     }
 

@@ -10,9 +10,8 @@
 //! collided by `collide_lanes.rs` in loops over lanes that the compiler vectorises, and stored
 //! with the solid mask (solid cells are computed with their chunk and not stored); a whole chunk
 //! of fluid cells skips the wrap and mask tests, and at a row's ends sets its wrapped lanes
-//! alone. The next chunks' lines are prefetched, and in release builds the row loop is compiled
-//! for AVX2 and AVX-512 besides the build's baseline and picked at run time (dev and test builds:
-//! see `Isa`).
+//! alone. The next chunks' lines are prefetched, and the row loop is compiled for AVX2 with FMA
+//! (and, in release builds, AVX-512) besides the build's baseline and picked at run time (`Isa`).
 //! Each lane performs exactly the scalar operations of `collide::collide`, so the result is bit
 //! for bit that of the per-cell formulation, which tests/fluid_cpu_fast_path.rs checks. This file
 //! must not touch the arithmetic of the operator: `collide.rs` stays its one definition.
@@ -262,41 +261,56 @@ impl<T: Real, K: ChunkCollision<T>> ChunkCollision<T> for Thermal<T, K> {
     }
 }
 
-/// The widest vector instruction set this CPU has, for the row loop.
+/// The widest vector instruction set this CPU has, for the row loops of both kernels.
 ///
-/// Builds with debug assertions (the dev and test profiles) compile the baseline row only: the
-/// row is generic over the operator, the precision and the noise, so each instruction set
-/// compiles 12 copies of it. Without the AVX-512 copies the crate's dev build took 4.6 minutes
-/// instead of 8.1 on 2 cores, and without the AVX2 ones 3.8 (a test run builds it twice, as the
-/// library and as its unit tests). At the dev profile's opt-level 1 the AVX2 copy ran no faster:
-/// a small coupled test scene took 175 s of steps on the baseline row against 169 on AVX2. The
-/// test profile compiles this crate at opt-level 3, where AVX2 may well be faster (not measured),
-/// but its copies would double the kernel's share of the test build again. The
-/// source is the same for every set and so are the values (every lane does its own scalar
-/// operations); only the release build's AVX2 and AVX-512 machine code goes untested by
-/// `cargo test` (`cargo test --release` runs it).
-#[derive(Clone, Copy)]
-enum Isa {
+/// The operators' multiply-adds are fused (`mul_add`, rounded once), so the values are the same
+/// for every set: an FMA instruction where the set has one, the C library's `fma` where it has
+/// not. On a default x86-64 build (SSE2) that is a call per lane and operation, which made the
+/// kernel ten times slower (BGK f32 at 48^3, test profile: 91-95 MLUPS before the fusion, 8-9
+/// after it), so the AVX2 copy requires FMA as well and is compiled in every build, the tests'
+/// included (on an x86-64 CPU without FMA, made before 2013, the kernels run that slow baseline,
+/// which [`Isa::described`] says). The AVX-512 copy (which implies FMA) is compiled in release builds
+/// only: the row is generic over the operator, the precision and the noise, so each set compiles
+/// 12 copies of it, and without the AVX-512 ones the crate's dev build took 4.6 minutes instead
+/// of 8.1 on 2 cores.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(super) enum Isa {
     /// Whatever the build targets (SSE2 on a default x86-64 build).
     Baseline,
-    #[cfg(all(target_arch = "x86_64", not(debug_assertions)))]
+    /// AVX2 with FMA.
+    #[cfg(target_arch = "x86_64")]
     Avx2,
     #[cfg(all(target_arch = "x86_64", not(debug_assertions)))]
     Avx512,
 }
 
 impl Isa {
-    fn detect() -> Self {
+    pub(super) fn detect() -> Self {
         #[cfg(all(target_arch = "x86_64", not(debug_assertions)))]
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            return Isa::Avx512;
+        }
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
         {
-            if std::arch::is_x86_feature_detected!("avx512f") {
-                return Isa::Avx512;
-            }
-            if std::arch::is_x86_feature_detected!("avx2") {
-                return Isa::Avx2;
-            }
+            return Isa::Avx2;
         }
         Isa::Baseline
+    }
+
+    /// The kernels' instruction set in words, for the backend's description; on an x86-64 CPU
+    /// without AVX2 and FMA it says that the fused multiply-adds are then calls of the C library.
+    pub(super) fn described() -> &'static str {
+        match Isa::detect() {
+            Isa::Baseline if cfg!(target_arch = "x86_64") => {
+                "no AVX2 and FMA: kernels about ten times slower"
+            }
+            Isa::Baseline => "baseline instructions",
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2 => "AVX2 and FMA",
+            #[cfg(all(target_arch = "x86_64", not(debug_assertions)))]
+            Isa::Avx512 => "AVX-512",
+        }
     }
 }
 
@@ -336,7 +350,7 @@ fn stream_collide_chunked<T: Real, K: ChunkCollision<T>, const L: usize>(
             }
             // SAFETY (both): `detect` found the instruction set on this CPU; the row contract is
             // that of `stream_collide_row`, which this task meets (one task per row).
-            #[cfg(all(target_arch = "x86_64", not(debug_assertions)))]
+            #[cfg(target_arch = "x86_64")]
             Isa::Avx2 => unsafe {
                 stream_collide_row_avx2::<T, K, L>(grid, solid, src, out, op, row, streaming)
             },
@@ -386,11 +400,12 @@ fn fence_streaming_stores() {
     };
 }
 
-/// `stream_collide_row` compiled for AVX2: the lane loops run 8 f32 or 4 f64 lanes at a time.
-/// Vector width changes no result: every lane still does its own scalar operations (Rust never
-/// fuses a multiply and an add into an FMA on its own).
-#[cfg(all(target_arch = "x86_64", not(debug_assertions)))]
-#[target_feature(enable = "avx2")]
+/// `stream_collide_row` compiled for AVX2 and FMA: the lane loops run 8 f32 or 4 f64 lanes at a
+/// time. Vector width changes no result: every lane still does its own scalar operations, and
+/// the only fused ones are the operators' `mul_add` (Rust never fuses a multiply and an add on
+/// its own).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
 fn stream_collide_row_avx2<T: Real, K: ChunkCollision<T>, const L: usize>(
     grid: &Grid,
     solid: &[bool],
