@@ -364,12 +364,12 @@ pub fn mrt_equilibrium_moments<T: Real>(d: T, v: [T; 3], p: [T; 6]) -> [T; MOMEN
     let tr = p[0] + p[1] + p[2];
     let two_thirds = T::of(2.0 / 3.0);
     let half = T::of(0.5);
-    let pxx = T::of(3.0) * p[0] - tr;
+    let pxx = T::of(3.0).mul_add(p[0], -tr);
     let pww = p[1] - p[2];
     [
         d,
-        T::of(-11.0) * d + T::of(19.0) * tr,
-        T::of(3.0) * d - T::of(5.5) * tr,
+        T::of(19.0).mul_add(tr, T::of(-11.0) * d),
+        T::of(-5.5).mul_add(tr, T::of(3.0) * d),
         v[0],
         -two_thirds * v[0],
         v[1],
@@ -418,9 +418,9 @@ pub fn collide_mrt<T: Real>(g: &mut [T; Q], s: &[T; MOMENTS], rho0: T, force: [T
         T::of(2.0) * u[0] * force[0],
         T::of(2.0) * u[1] * force[1],
         T::of(2.0) * u[2] * force[2],
-        u[0] * force[1] + u[1] * force[0],
-        u[0] * force[2] + u[2] * force[0],
-        u[1] * force[2] + u[2] * force[1],
+        u[1].mul_add(force[0], u[0] * force[1]),
+        u[2].mul_add(force[0], u[0] * force[2]),
+        u[2].mul_add(force[1], u[1] * force[2]),
     ];
     let m_eq = mrt_equilibrium_moments(drho, v, p_eq);
     let m_src = mrt_equilibrium_moments(T::zero(), force, p_src);
@@ -448,11 +448,11 @@ pub fn collide_mrt<T: Real>(g: &mut [T; Q], s: &[T; MOMENTS], rho0: T, force: [T
                 let mut i = first;
                 while i < Q {
                     if MRT_BASIS[k][i] != 0 {
-                        m = m + T::of(MRT_BASIS[k][i] as f64) * from[i];
+                        m = T::of(MRT_BASIS[k][i] as f64).mul_add(from[i], m);
                     }
                     i += if i == 0 { 1 } else { 2 };
                 }
-                -s[k] * (m - m_eq[k]) + (T::one() - half * s[k]) * m_src[k]
+                (-s[k]).mul_add(m - m_eq[k], (T::one() - half * s[k]) * m_src[k])
             }
         };
         a[k] = dm * T::of(1.0 / MRT_NORMS[k] as f64);
@@ -461,7 +461,7 @@ pub fn collide_mrt<T: Real>(g: &mut [T; Q], s: &[T; MOMENTS], rho0: T, force: [T
     let mut rest = g[0];
     for k in 0..MOMENTS {
         if !MRT_ODD[k] && MRT_BASIS[k][0] != 0 {
-            rest = rest + T::of(MRT_BASIS[k][0] as f64) * a[k];
+            rest = T::of(MRT_BASIS[k][0] as f64).mul_add(a[k], rest);
         }
     }
     g[0] = rest;
@@ -472,11 +472,11 @@ pub fn collide_mrt<T: Real>(g: &mut [T; Q], s: &[T; MOMENTS], rho0: T, force: [T
         let mut odd = T::zero();
         for k in 0..MOMENTS {
             if MRT_BASIS[k][i] != 0 {
-                let term = T::of(MRT_BASIS[k][i] as f64) * a[k];
+                let c = T::of(MRT_BASIS[k][i] as f64);
                 if MRT_ODD[k] {
-                    odd = odd + term;
+                    odd = c.mul_add(a[k], odd);
                 } else {
-                    even = even + term;
+                    even = c.mul_add(a[k], even);
                 }
             }
         }

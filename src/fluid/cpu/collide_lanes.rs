@@ -297,9 +297,9 @@ fn collide_mrt<T: Real, const L: usize>(
             two * u[0][l] * force[0],
             two * u[1][l] * force[1],
             two * u[2][l] * force[2],
-            u[0][l] * force[1] + u[1][l] * force[0],
-            u[0][l] * force[2] + u[2][l] * force[0],
-            u[1][l] * force[2] + u[2][l] * force[1],
+            u[1][l].mul_add(force[0], u[0][l] * force[1]),
+            u[2][l].mul_add(force[0], u[0][l] * force[2]),
+            u[2][l].mul_add(force[1], u[1][l] * force[2]),
         ];
         let e = mrt_equilibrium_moments(drho[l], [v[0][l], v[1][l], v[2][l]], p_eq);
         let f = mrt_equilibrium_moments(T::zero(), force, p_src);
@@ -340,14 +340,14 @@ fn collide_mrt<T: Real, const L: usize>(
                     if (i != 0 || !MRT_ODD[k]) && MRT_BASIS[k][i] != 0 {
                         let c = T::of(MRT_BASIS[k][i] as f64);
                         for l in 0..L {
-                            m[l] = m[l] + c * from[i][l];
+                            m[l] = c.mul_add(from[i][l], m[l]);
                         }
                     }
                 });
                 let sk = s[k];
                 let fk = T::one() - half * sk;
                 for l in 0..L {
-                    let dm = -sk * (m[l] - m_eq[k][l]) + fk * m_src[k][l];
+                    let dm = (-sk).mul_add(m[l] - m_eq[k][l], fk * m_src[k][l]);
                     a[k][l] = dm * inv_norm;
                 }
             }
@@ -358,7 +358,7 @@ fn collide_mrt<T: Real, const L: usize>(
         if !MRT_ODD[k] && MRT_BASIS[k][0] != 0 {
             let c = T::of(MRT_BASIS[k][0] as f64);
             for l in 0..L {
-                rest[l] = rest[l] + c * a[k][l];
+                rest[l] = c.mul_add(a[k][l], rest[l]);
             }
         }
     });
@@ -371,11 +371,10 @@ fn collide_mrt<T: Real, const L: usize>(
             if MRT_BASIS[k][i] != 0 {
                 let c = T::of(MRT_BASIS[k][i] as f64);
                 for l in 0..L {
-                    let term = c * a[k][l];
                     if MRT_ODD[k] {
-                        odd[l] = odd[l] + term;
+                        odd[l] = c.mul_add(a[k][l], odd[l]);
                     } else {
-                        even[l] = even[l] + term;
+                        even[l] = c.mul_add(a[k][l], even[l]);
                     }
                 }
             }
