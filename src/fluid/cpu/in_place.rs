@@ -279,31 +279,33 @@ fn collide_row<T: Real, K: ChunkCollision<T>, const L: usize>(
     }
 }
 
-/// `collide_row` compiled for AVX2 and FMA, as the two-lattice kernel's row (`Isa`).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn collide_row_avx2<T: Real, K: ChunkCollision<T>, const L: usize>(
-    buf: &mut [T],
-    nx: usize,
-    cells: &[bool],
-    first: usize,
-    op: &K,
-) {
-    collide_row::<T, K, L>(buf, nx, cells, first, op);
+/// `collide_row` compiled for one instruction set (`Isa`), as the two-lattice kernel's row is.
+macro_rules! collide_row_for {
+    ($(#[$cfg:meta])* $name:ident, $features:literal) => {
+        $(#[$cfg])*
+        #[target_feature(enable = $features)]
+        fn $name<T: Real, K: ChunkCollision<T>, const L: usize>(
+            buf: &mut [T],
+            nx: usize,
+            cells: &[bool],
+            first: usize,
+            op: &K,
+        ) {
+            collide_row::<T, K, L>(buf, nx, cells, first, op);
+        }
+    };
 }
 
-/// `collide_row` compiled for AVX-512.
-#[cfg(all(target_arch = "x86_64", not(debug_assertions)))]
-#[target_feature(enable = "avx512f")]
-fn collide_row_avx512<T: Real, K: ChunkCollision<T>, const L: usize>(
-    buf: &mut [T],
-    nx: usize,
-    cells: &[bool],
-    first: usize,
-    op: &K,
-) {
-    collide_row::<T, K, L>(buf, nx, cells, first, op);
-}
+collide_row_for!(
+    #[cfg(target_arch = "x86_64")]
+    collide_row_avx2,
+    "avx2,fma"
+);
+collide_row_for!(
+    #[cfg(all(target_arch = "x86_64", not(debug_assertions)))]
+    collide_row_avx512,
+    "avx512f"
+);
 
 /// Turns a swapped lattice aligned, or an aligned one swapped: the slots (x, i) and
 /// (x + c_i, opposite(i)) of each pair of opposite directions trade values, for every cell,
