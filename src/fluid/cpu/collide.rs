@@ -3,6 +3,11 @@
 //!
 //! Notation: g_i = f_i - w_i rho_0, drho = sum g_i, j = sum c_i g_i, rho = rho_0 + drho, and the
 //! velocity is the Guo half-force one, u = (j + F/2) / rho.
+//!
+//! A product added to a sum is fused (`mul_add`, rounded once), which Rust never does on its own:
+//! a fifth of the kernel's instructions (BGK f32, 89 -> 72 a cell update). The lanes of
+//! `collide_lanes.rs` fuse the same operations, so both stay equal to the bit on every instruction
+//! set (`stream_collide::Isa` says why the vector rows need FMA); the WGSL kernels do not fuse.
 
 use super::Real;
 pub use crate::fluid::collision::Relaxation;
