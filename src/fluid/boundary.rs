@@ -286,8 +286,6 @@ mod tests {
         (grid, solid, links)
     }
 
-    /// The first bad link is the one reported, with its reason, wherever it lies among the blocks
-    /// of the parallel check and whatever bad links follow it; valid links pass and are stored.
     /// Fixed links into a solid plane pass; one given twice is reported at its second place.
     #[test]
     fn a_fixed_link_given_twice_is_refused_at_its_second_place() {
@@ -322,6 +320,8 @@ mod tests {
         );
     }
 
+    /// The first bad link is the one reported, with its reason, wherever it lies among the blocks
+    /// of the parallel check and whatever bad links follow it; valid links pass and are stored.
     #[test]
     fn the_moving_link_check_reports_the_first_bad_link() {
         let (grid, solid, links) = setup();

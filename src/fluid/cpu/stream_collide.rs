@@ -268,11 +268,11 @@ impl<T: Real, K: ChunkCollision<T>> ChunkCollision<T> for Thermal<T, K> {
 /// not. On a default x86-64 build (SSE2) that is a call per lane and operation, which made the
 /// kernel ten times slower (BGK f32 at 48^3, test profile: 91-95 MLUPS before the fusion, 8-9
 /// after it), so the AVX2 copy requires FMA as well and is compiled in every build, the tests'
-/// included (on an x86-64 CPU without FMA, made before 2013, the kernels run that slow baseline,
-/// which [`Isa::described`] says). The AVX-512 copy (which implies FMA) is compiled in release
-/// builds only: the row is generic over the operator, the precision and the noise, so each set
-/// compiles 12 copies of it, and without the AVX-512 ones the crate's dev build took 4.6 minutes
-/// instead of 8.1 on 2 cores.
+/// included (on an x86-64 CPU without AVX2 and FMA, older ones and some low-power ones, the
+/// kernels run that slow baseline, which [`Isa::described`] says). The AVX-512 copy (which
+/// implies FMA) is compiled in release builds only: the row is generic over the operator, the
+/// precision and the noise, so each set compiles 12 copies of it, and without the AVX-512 ones
+/// the crate's dev build took 4.6 minutes instead of 8.1 on 2 cores.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub(super) enum Isa {
     /// Whatever the build targets (SSE2 on a default x86-64 build).
