@@ -183,11 +183,16 @@ impl MovingLinkChecker {
                 ),
             ));
         }
+        // Copied in parallel (the 16 x 16 array's 850,000 links are 27 MB a step).
         out.links.clear();
-        out.links.extend_from_slice(links);
+        out.links
+            .par_extend(links.par_iter().copied().with_min_len(PARALLEL_COPY_MIN));
         Ok(())
     }
 }
+
+/// Links per task of a parallel copy (256 KiB).
+const PARALLEL_COPY_MIN: usize = 8192;
 
 /// Per-cell bits of the link directions seen, all clear, for `cells` cells.
 fn direction_bits(cells: usize) -> Vec<AtomicU32> {
