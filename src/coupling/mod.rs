@@ -70,7 +70,7 @@ use glam::DVec3;
 use line_scan::{LineScratch, SegmentCache, triangle_crossings_by_lines};
 use rayon::prelude::*;
 use std::collections::HashMap;
-use surface_links::{Crossing, CrossingTable, key};
+use surface_links::{Crossing, CrossingTable, PartBounds, TABLE_PARTS, key};
 
 /// A surface point: the three nodes of the triangle it lies on and its barycentric weights.
 #[derive(Clone, Copy, Debug, PartialEq, Default)]
@@ -151,11 +151,14 @@ struct CoverState {
 
 const NEXT: u32 = 1 << 31;
 
-/// Per chunk of triangles, kept between steps: its crossings, the line scan's scratch and each
-/// triangle's segments to test.
+/// Per chunk of triangles, kept between steps: its crossings (as found, then in the order of the
+/// parts of the crossing table they go to, with a spare list to sort them in), the line scan's
+/// scratch and each triangle's segments to test.
 #[derive(Debug, Default)]
 struct ChunkScratch {
     out: Vec<Crossing>,
+    spare: Vec<Crossing>,
+    bounds: PartBounds,
     lines: LineScratch,
     segments: Vec<SegmentCache>,
 }
@@ -242,6 +245,8 @@ pub struct Coupling {
     /// scratch here.
     work: Vec<(u32, usize, usize)>,
     assembly: Vec<AssemblyRun>,
+    /// The runs of crossings (table part, first, end) the links are assembled from. Kept.
+    runs: Vec<(usize, usize, usize)>,
     table: CrossingTable,
     links: Vec<Link>,
     link_owners: Vec<Owner>,
@@ -288,6 +293,7 @@ impl Coupling {
             chunks: Vec::new(),
             work: Vec::new(),
             assembly: Vec::new(),
+            runs: Vec::new(),
             table: CrossingTable::default(),
             links: Vec::new(),
             link_owners: Vec::new(),
@@ -507,7 +513,8 @@ impl Coupling {
     }
 
     /// The crossings of every triangle, found line by line (`line_scan.rs`) in parallel over
-    /// fixed chunks of triangles and merged in triangle order into the table of nearest crossings.
+    /// fixed chunks of triangles, sorted by the table's parts, and merged in triangle order into
+    /// the table of nearest crossings, its parts in parallel.
     fn update_links(&mut self, bodies: &[BodySurface]) {
         const CHUNK: usize = 256;
         self.work.clear();
@@ -522,6 +529,8 @@ impl Coupling {
             self.chunks.resize_with(parts, Default::default);
         }
         let (layout, triangles) = (&self.layout, &self.triangles);
+        let cells = layout.grid.cells();
+        let partition = CrossingTable::partition(cells);
         self.chunks[..parts]
             .par_iter_mut()
             .zip(self.work.par_iter())
@@ -543,21 +552,30 @@ impl Coupling {
                         &mut scratch.out,
                     );
                 }
+                scratch.bounds = partition.sort(&mut scratch.out, &mut scratch.spare);
             });
-        self.table.reset(layout.grid.cells());
-        for scratch in &self.chunks[..parts] {
-            self.table.insert_all(&scratch.out);
-        }
+        let chunks = &self.chunks[..parts];
+        self.table.fill(cells, |p| {
+            chunks.iter().map(move |c| c.bounds.of(&c.out, p))
+        });
         self.assemble_links(bodies);
     }
 
     /// Turns the kept crossings into the step's links, in the table's order: in parallel over
-    /// fixed runs of crossings, each into its own scratch, which are then joined in order, so the
-    /// list is the one a single pass would make.
+    /// fixed runs of crossings (within each part of the table), each into its own scratch, which
+    /// are then joined in order, so the list is the one a single pass would make.
     fn assemble_links(&mut self, bodies: &[BodySurface]) {
         const RUN: usize = 2048;
-        let crossings = self.table.crossings();
-        let parts = crossings.len().div_ceil(RUN);
+        self.runs.clear();
+        for p in 0..TABLE_PARTS {
+            let n = self.table.part(p).len();
+            self.runs.extend(
+                (0..n)
+                    .step_by(RUN)
+                    .map(|from| (p, from, (from + RUN).min(n))),
+            );
+        }
+        let parts = self.runs.len();
         if self.assembly.len() < parts {
             self.assembly.resize_with(parts, Default::default);
         }
@@ -567,9 +585,10 @@ impl Coupling {
         let is_fluid = |cell: usize| fluid_cell(fixed_solid, cover, cell);
         self.assembly[..parts]
             .par_iter_mut()
-            .zip(crossings.par_chunks(RUN))
+            .zip(self.runs.par_iter())
             .with_min_len(2)
-            .for_each(|(run, crossings)| {
+            .for_each(|(run, &(p, from, to))| {
+                let crossings = &table.part(p)[from..to];
                 run.links.clear();
                 run.owners.clear();
                 run.shadowed = 0;

@@ -9,23 +9,25 @@
 //! (`segment_crossings`) and gives the same crossings in the same order, and falls back to the
 //! full scan for thin triangles. Every crossing, entering the body or leaving it, is kept per
 //! (start cell, direction) with the smallest q: where triangles share an edge, or a cilium's foot
-//! meets the wall, the nearest crossing is the link's. The crossings are merged in triangle order,
-//! so the link list is the same on every run of the same geometry. A crossing that enters a body
-//! from a fluid cell becomes a link; one that leaves a body only marks its segment as cut, so that
-//! no link interpolates across a surface (its upstream cell is then dropped).
+//! meets the wall, the nearest crossing is the link's. The crossings are merged in triangle order
+//! within each of a fixed number of ranges of cells, so the link list is the same on every run of
+//! the same geometry, whatever the threads. A crossing that enters a body from a fluid cell
+//! becomes a link; one that leaves a body only marks its segment as cut, so that no link
+//! interpolates across a surface (its upstream cell is then dropped).
 
 use super::Owner;
 use super::geometry::Triangle;
 use crate::fluid::links::Layout;
 use crate::lattice::{C, OPPOSITE, Q, velocity};
 use glam::DVec3;
+use rayon::prelude::*;
 
 /// The smallest q a link is given: a wall closer than this to a fluid node is put at this
 /// distance (the interpolated bounce-back stays defined down to q -> 0; the link record needs q > 0).
 pub const Q_MIN: f32 = 1e-4;
 
 /// One crossing of a lattice link with a triangle.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Crossing {
     /// Start cell and direction, packed as cell * 32 + direction.
     pub key: u64,
@@ -178,23 +180,37 @@ pub fn triangle_crossings(
     debug_assert!(out.iter().all(|c| c.dir() < Q));
 }
 
-/// The nearest crossing per (cell, direction), in first-seen order, indexed per cell.
+/// The nearest crossing per (cell, direction), indexed per cell, kept in [`TABLE_PARTS`] parts by
+/// ranges of cells: each part holds the crossings from its cells in first-seen order, and the
+/// table lists them part after part.
 ///
 /// Each cell holds the directions of the crossings kept from it, a bit each, and the position of
-/// the last one; each kept crossing holds that of the one kept before it from the same cell, so
-/// a cell's crossings are a short list (a cell next to a surface has a few of its 18 links cut)
-/// that is walked only when the direction's bit is set. The index is as large as the lattice
-/// (8 bytes a cell), but it is reached where the crossings are: they come triangle by triangle,
-/// so the cells they start from, and those the assembly of the links asks about, are near one
-/// another and their entries stay in the caches. A hash index of the crossings (twice their
-/// count, the last version of this table) sent every probe to a random slot; on the deposition
-/// cell the per-cell index took the inserts from 0.84-0.88 to 0.58-0.77 ms a step and the
-/// assembly of the links from 1.05-1.33 to 0.77-1.01 ms (three alternated runs, 2 cores).
+/// the last one in its part; each kept crossing holds that of the one kept before it from the same
+/// cell, so a cell's crossings are a short list (a cell next to a surface has a few of its 18
+/// links cut) that is walked only when the direction's bit is set. The index is as large as the
+/// lattice (8 bytes a cell), but it is reached where the crossings are: they come triangle by
+/// triangle, so the cells they start from, and those the assembly of the links asks about, are
+/// near one another and their entries stay in the caches. A hash index of the crossings (twice
+/// their count, the last version of this table) sent every probe to a random slot; on the
+/// deposition cell the per-cell index took the inserts from 0.84-0.88 to 0.58-0.77 ms a step and
+/// the assembly of the links from 1.05-1.33 to 0.77-1.01 ms (three alternated runs, 2 cores).
+///
+/// The parts are filled in parallel, each from the crossings of its own cells, which the callers
+/// hand over already sorted by part ([`TablePartition::sort`]): inserted one after the other, the
+/// 16 x 16 array's crossings took 19-21 ms a step on one thread while the other waited. Their
+/// number is fixed, so the table, and the link list made from it, does not depend on the threads.
 #[derive(Debug, Default)]
 pub struct CrossingTable {
-    /// Per cell: the position in `unique` of the last crossing kept from it (or `NONE`) and
-    /// the directions of the crossings kept from it, a bit each.
+    /// Per cell: the position in its part's `unique` of the last crossing kept from it (or
+    /// `NONE`) and the directions of the crossings kept from it, a bit each.
     head: Vec<CellEntry>,
+    partition: TablePartition,
+    parts: Vec<TablePart>,
+}
+
+/// The crossings kept from one range of cells.
+#[derive(Debug, Default)]
+struct TablePart {
     unique: Vec<Crossing>,
     /// Per kept crossing, its key and the position of the one kept before it from the same cell
     /// (or `NONE`): the lists are walked and the index cleared through these 16 bytes, not
@@ -221,28 +237,144 @@ struct Entry {
 
 const NONE: u32 = u32::MAX;
 
-/// How many crossings ahead [`CrossingTable::insert_all`] prefetches the cell's entry.
+/// How many crossings ahead [`TablePart::insert_all`] prefetches the cell's entry.
 const PREFETCH_AHEAD: usize = 16;
 
-impl CrossingTable {
-    /// Empties the table for a lattice of `cells` cells (allocating its index on first use, or
-    /// when the lattice changes), clearing only the entries of the cells the last crossings used.
-    pub fn reset(&mut self, cells: usize) {
-        if self.head.len() != cells {
-            self.head = vec![EMPTY_CELL; cells];
-        } else {
-            for e in &self.entries {
-                self.head[(e.key >> 5) as usize] = EMPTY_CELL;
-            }
+/// The parts of a [`CrossingTable`]: enough for two threads to share them evenly when the bodies
+/// lie unevenly across the lattice, few enough that a small scene pays little to hand them out.
+pub const TABLE_PARTS: usize = 16;
+
+/// Which part of a [`CrossingTable`] a cell's crossings belong to: the cells in ranges of
+/// 2^`shift`, the least power of two that makes at most [`TABLE_PARTS`] ranges (a shift, where a
+/// division by the exact share took a fifth of the time of sorting the crossings by part).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct TablePartition {
+    shift: u32,
+}
+
+impl TablePartition {
+    /// The partition of a lattice of `cells` cells.
+    pub fn of(cells: usize) -> Self {
+        let mut shift = 0;
+        while (cells >> shift) + usize::from(cells & ((1 << shift) - 1) != 0) > TABLE_PARTS {
+            shift += 1;
         }
-        self.unique.clear();
-        self.entries.clear();
+        Self { shift }
     }
 
-    /// The position of the crossing kept for `key`, if any.
+    /// The cells of each part (the last may have fewer).
+    fn cells(&self) -> usize {
+        1 << self.shift
+    }
+
+    /// The part of the crossings from `cell`.
+    pub fn part(&self, cell: u32) -> usize {
+        (cell >> self.shift) as usize
+    }
+
+    /// Sorts `crossings` by part, keeping their order within each part, and returns where each
+    /// part's run starts (and where the last ends). A list already in part order (a chunk of
+    /// triangles mostly lies in one part) is left as it is; any other is sorted into `spare` by
+    /// counting, and the two lists are swapped.
+    pub fn sort(&self, crossings: &mut Vec<Crossing>, spare: &mut Vec<Crossing>) -> PartBounds {
+        let mut starts = [0u32; TABLE_PARTS + 1];
+        let mut in_order = true;
+        let mut last = 0;
+        for c in crossings.iter() {
+            let p = self.part(c.cell());
+            in_order &= p >= last;
+            last = p;
+            starts[p + 1] += 1;
+        }
+        for p in 0..TABLE_PARTS {
+            starts[p + 1] += starts[p];
+        }
+        let bounds = PartBounds(starts);
+        if !in_order {
+            spare.clear();
+            spare.resize(crossings.len(), Crossing::default());
+            for c in crossings.iter() {
+                let at = &mut starts[self.part(c.cell())];
+                spare[*at as usize] = *c;
+                *at += 1;
+            }
+            std::mem::swap(crossings, spare);
+        }
+        bounds
+    }
+}
+
+/// Where each part's crossings start in a list that [`TablePartition::sort`] put in order, and
+/// where the last part's end.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct PartBounds([u32; TABLE_PARTS + 1]);
+
+impl PartBounds {
+    /// Part `p`'s crossings in `sorted`.
+    pub fn of<'a>(&self, sorted: &'a [Crossing], p: usize) -> &'a [Crossing] {
+        &sorted[self.0[p] as usize..self.0[p + 1] as usize]
+    }
+}
+
+impl CrossingTable {
+    /// Empties the table and fills it for a lattice of `cells` cells (allocating its index on
+    /// first use, or when the lattice changes) with the crossings `part(p)` hands over for each
+    /// part p, in order: runs sorted by part with the partition [`CrossingTable::partition`] gives
+    /// for `cells`. Each part first clears the index entries its last crossings used.
+    pub fn fill<'a, I>(&mut self, cells: usize, part: impl Fn(usize) -> I + Sync)
+    where
+        I: Iterator<Item = &'a [Crossing]>,
+    {
+        let partition = TablePartition::of(cells);
+        if self.head.len() != cells || self.partition != partition {
+            self.head = vec![EMPTY_CELL; cells];
+            self.partition = partition;
+            for t in &mut self.parts {
+                t.unique.clear();
+                t.entries.clear();
+            }
+        }
+        self.parts.resize_with(TABLE_PARTS, TablePart::default);
+        self.head
+            .par_chunks_mut(partition.cells())
+            .zip(self.parts.par_iter_mut())
+            .enumerate()
+            .for_each(|(p, (head, t))| {
+                let first = p * partition.cells();
+                for e in &t.entries {
+                    head[(e.key >> 5) as usize - first] = EMPTY_CELL;
+                }
+                t.unique.clear();
+                t.entries.clear();
+                for run in part(p) {
+                    t.insert_all(head, first, run);
+                }
+            });
+    }
+
+    /// The partition the table is filled with for a lattice of `cells` cells.
+    pub fn partition(cells: usize) -> TablePartition {
+        TablePartition::of(cells)
+    }
+
+    /// Whether any crossing cuts the link (cell, dir). The cell must lie in the lattice.
+    pub fn contains(&self, key: u64) -> bool {
+        self.head[(key >> 5) as usize].dirs & (1 << (key & 31)) != 0
+    }
+
+    /// The kept crossings of part `p` (below [`TABLE_PARTS`]), in first-seen order; empty before
+    /// the first fill.
+    pub fn part(&self, p: usize) -> &[Crossing] {
+        self.parts.get(p).map_or(&[], |t| &t.unique[..])
+    }
+}
+
+impl TablePart {
+    /// The position of the crossing kept for `key`, if any; `head` holds the entries of the cells
+    /// from `first` on.
     #[inline]
-    fn find(&self, key: u64) -> Option<usize> {
-        let cell = self.head[(key >> 5) as usize];
+    fn find(&self, head: &[CellEntry], first: usize, key: u64) -> Option<usize> {
+        let cell = head[(key >> 5) as usize - first];
         if cell.dirs & (1 << (key & 31)) == 0 {
             return None;
         }
@@ -259,10 +391,10 @@ impl CrossingTable {
     }
 
     /// Keeps `c` if it is the first crossing of its link or nearer than the one kept. The cell
-    /// of `c` must lie in the lattice the table was reset for.
+    /// of `c` must lie in this part's range, whose entries `head` holds from cell `first` on.
     #[inline]
-    pub fn insert(&mut self, c: Crossing) {
-        match self.find(c.key) {
+    fn insert(&mut self, head: &mut [CellEntry], first: usize, c: Crossing) {
+        match self.find(head, first, c.key) {
             Some(at) => {
                 let kept = &mut self.unique[at];
                 if c.q < kept.q {
@@ -270,12 +402,11 @@ impl CrossingTable {
                 }
             }
             None => {
-                let cell = c.cell() as usize;
                 let at = u32::try_from(self.unique.len())
                     .ok()
                     .filter(|&at| at != NONE)
                     .expect("fewer crossings than u32::MAX");
-                let entry = &mut self.head[cell];
+                let entry = &mut head[c.cell() as usize - first];
                 self.entries.push(Entry {
                     key: c.key,
                     next: entry.last,
@@ -287,27 +418,17 @@ impl CrossingTable {
         }
     }
 
-    /// [`CrossingTable::insert`] of each of `crossings` in order, with the index entry of the
+    /// [`TablePart::insert`] of each of `crossings` in order, with the index entry of the
     /// crossing `PREFETCH_AHEAD` on asked for meanwhile (the result is that of the inserts).
-    pub fn insert_all(&mut self, crossings: &[Crossing]) {
+    fn insert_all(&mut self, head: &mut [CellEntry], first: usize, crossings: &[Crossing]) {
         for (i, c) in crossings.iter().enumerate() {
             if let Some(ahead) = crossings.get(i + PREFETCH_AHEAD)
-                && let Some(entry) = self.head.get(ahead.cell() as usize)
+                && let Some(entry) = head.get((ahead.cell() as usize).wrapping_sub(first))
             {
                 prefetch(entry);
             }
-            self.insert(*c);
+            self.insert(head, first, *c);
         }
-    }
-
-    /// Whether any crossing cuts the link (cell, dir). The cell must lie in the lattice.
-    pub fn contains(&self, key: u64) -> bool {
-        self.head[(key >> 5) as usize].dirs & (1 << (key & 31)) != 0
-    }
-
-    /// The kept crossings in first-seen order.
-    pub fn crossings(&self) -> &[Crossing] {
-        &self.unique
     }
 }
 
@@ -330,11 +451,30 @@ mod tests {
     use super::super::test_rng::Mix;
     use super::*;
 
+    /// A partition puts every cell of the lattice in one of at most [`TABLE_PARTS`] parts, and
+    /// uses them all but a few: from an empty lattice to one of 2^32 cells, the largest a link's
+    /// u32 cell can name.
+    #[test]
+    fn a_partition_spreads_every_lattice_over_at_most_the_parts() {
+        for cells in [0usize, 1, 15, 16, 17, 1600, 360_000, 23_500_800, 1 << 32] {
+            let p = TablePartition::of(cells);
+            let parts = cells.div_ceil(p.cells());
+            assert!(parts <= TABLE_PARTS, "{cells} cells in {parts} parts");
+            assert!(
+                cells < TABLE_PARTS || parts > TABLE_PARTS / 2,
+                "{cells}: {parts}"
+            );
+            if cells > 0 {
+                assert_eq!(p.part((cells - 1) as u32), parts - 1);
+            }
+        }
+    }
+
     /// The table keeps, per key, the nearest crossing (the first of equally near ones), lists the
-    /// keys in the order they were first seen, and answers `contains` for exactly those keys:
-    /// against a plain scan of 20,000 random crossings over 3,000 keys, inserted through
-    /// `insert_all`; then again after a reset, with other crossings, so that what the first
-    /// round left in the index must have been cleared.
+    /// keys of each part in the order they were first seen, and answers `contains` for exactly
+    /// those keys: against a plain scan of 20,000 random crossings over 3,000 keys, handed over
+    /// in several runs sorted by part; then again with other crossings on a smaller lattice of the
+    /// same partition, so that what the first round left in the index must have been cleared.
     #[test]
     fn the_table_keeps_the_nearest_crossing_per_link_in_first_seen_order() {
         let mut rng = Mix(11);
@@ -357,17 +497,40 @@ mod tests {
                     owner,
                 })
                 .collect();
+            let partition = CrossingTable::partition(1600);
+            // Runs as they come, which `sort` sorts into the spare list, and one already in part
+            // order, which it leaves as it is.
+            let mut runs: Vec<Vec<Crossing>> = all.chunks(3001).map(<[_]>::to_vec).collect();
+            runs[1].sort_by_key(|c| partition.part(c.cell()));
             let mut want: Vec<Crossing> = Vec::new();
-            for c in &all {
+            for c in runs.concat().iter() {
                 match want.iter_mut().find(|w| w.key == c.key) {
                     Some(w) if c.q < w.q => *w = *c,
                     Some(_) => {}
                     None => want.push(*c),
                 }
             }
-            table.reset(1600);
-            table.insert_all(&all);
-            assert_eq!(table.crossings(), &want[..]);
+            let mut spare = Vec::new();
+            let sorted: Vec<(Vec<Crossing>, PartBounds)> = runs
+                .into_iter()
+                .map(|mut run| {
+                    let bounds = partition.sort(&mut run, &mut spare);
+                    (run, bounds)
+                })
+                .collect();
+            table.fill(1600, |p| sorted.iter().map(move |(s, b)| b.of(s, p)));
+            for p in 0..TABLE_PARTS {
+                let of_part: Vec<Crossing> = want
+                    .iter()
+                    .filter(|c| partition.part(c.cell()) == p)
+                    .copied()
+                    .collect();
+                assert_eq!(table.part(p), &of_part[..], "part {p}");
+            }
+            // 13 parts of 128 cells: the crossings fill 12 in the first round, 7 in the second
+            // (whose other parts must have been emptied, as checked above).
+            let filled = (0..TABLE_PARTS).filter(|&p| !table.part(p).is_empty());
+            assert_eq!(filled.count(), if cells > 1000.0 { 12 } else { 7 });
             for cell in 0..1600 {
                 for dir in 0..4 {
                     let k = key(cell, dir);
