@@ -134,6 +134,169 @@ pub fn bounce_back_links<T: Real, S: Slots>(
         });
 }
 
+/// Checked fixed links arranged for [`bounce_back_fixed_links`]: runs of half-way links at rest
+/// along one direction from consecutive cells (the rows of cells beside a flat wall), and the
+/// other links one by one. Built once, when the fixed links are set, from them alone.
+#[derive(Clone, Debug, Default)]
+pub struct FixedLinks {
+    links: CheckedLinks,
+    runs: Vec<WallRun>,
+    rest: Vec<u32>,
+}
+
+/// Links `link + j stride` for j < `len`, along `dir` from cells `cell + j` into targets
+/// `target + j`, each at q = 1/2 with the wall at rest.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct WallRun {
+    link: u32,
+    stride: u32,
+    len: u32,
+    dir: u32,
+    cell: u32,
+    target: u32,
+}
+
+/// Runs shorter than this are left to the link-by-link path.
+const MIN_WALL_RUN: u32 = 4;
+
+impl FixedLinks {
+    /// `checked` arranged in runs.
+    pub fn new(checked: CheckedLinks) -> Self {
+        let mut plan = Self::default();
+        let links = checked.as_slice();
+        assert!(u32::try_from(links.len()).is_ok(), "a checked link list");
+        let mut open: [Option<WallRun>; Q] = [None; Q];
+        for (at, l) in links.iter().enumerate() {
+            let at = at as u32;
+            if l.q != 0.5 || l.wall_velocity != [0.0; 3] {
+                plan.rest.push(at);
+                continue;
+            }
+            let d = l.dir as usize;
+            if let Some(r) = &mut open[d] {
+                let stride_fits = if r.len == 1 {
+                    at > r.link
+                } else {
+                    Some(at)
+                        == r.len
+                            .checked_mul(r.stride)
+                            .and_then(|s| s.checked_add(r.link))
+                };
+                let next = |v: u32| v.checked_add(r.len);
+                if stride_fits && Some(l.cell) == next(r.cell) && Some(l.target) == next(r.target) {
+                    if r.len == 1 {
+                        r.stride = at - r.link;
+                    }
+                    r.len += 1;
+                    continue;
+                }
+                plan.close(open[d].take().expect("an open run"));
+            }
+            open[d] = Some(WallRun {
+                link: at,
+                stride: 1,
+                len: 1,
+                dir: l.dir,
+                cell: l.cell,
+                target: l.target,
+            });
+        }
+        for r in open.into_iter().flatten() {
+            plan.close(r);
+        }
+        plan.links = checked;
+        plan
+    }
+
+    pub fn as_slice(&self) -> &[Link] {
+        self.links.as_slice()
+    }
+
+    /// Keeps `r` as a run, or hands its links to the link-by-link path when it is short.
+    fn close(&mut self, r: WallRun) {
+        if r.len >= MIN_WALL_RUN {
+            self.runs.push(r);
+        } else {
+            self.rest.extend((0..r.len).map(|j| r.link + j * r.stride));
+        }
+    }
+
+    /// How many links the runs take.
+    pub fn links_in_runs(&self) -> usize {
+        self.runs.iter().map(|r| r.len as usize).sum()
+    }
+}
+
+/// [`bounce_back_links`] of the links `links` arranges: the same populations and forces, with each run of half-way links at rest a copy. For such a link the
+/// formula of q >= 1/2 is g_i* / 1 + 0 g_k* - 0 = g_i*, which the run stores as it is (it can
+/// differ only in the sign of a zero, where g_i* is a zero); on the 16 x 16 array's walls
+/// (2.3 million links, all in runs) the link-by-link path spent two divisions, a load of g_k* and
+/// of the link's 32 bytes on each.
+pub fn bounce_back_fixed_links<T: Real, S: Slots>(
+    grid: &Grid,
+    links: &FixedLinks,
+    solid: &[bool],
+    g: &mut [T],
+    slots: &S,
+    forces: &mut [LinkForce],
+    rho0: T,
+) {
+    let n = grid.cells();
+    let all = links.as_slice();
+    assert_eq!(forces.len(), all.len(), "one force slot per link");
+    assert_eq!(solid.len(), n, "one solid flag per cell");
+    assert_eq!(g.len(), Q * n, "19 populations per cell");
+    let plan = links;
+    let ptr = SharedMut::new(g.as_mut_ptr());
+    let force_ptr = SharedMut::new(forces.as_mut_ptr());
+    plan.runs.par_iter().for_each(|r| {
+        let i = r.dir as usize;
+        let k = OPPOSITE[i];
+        let ci = C[i].map(|v| v as f64);
+        for j in 0..r.len {
+            let cell = (r.cell + j) as usize;
+            let at = (r.link + j * r.stride) as usize;
+            let f = if solid[cell] {
+                [0.0; 4]
+            } else {
+                // SAFETY: as in `bounce_back_links`: the run's links are checked fixed links
+                // (`FixedLinks::new` made the run from them, link `at` from `cell` into
+                // `target + j`), each reading its fluid cell and writing its own target slot.
+                let gi = unsafe { *ptr.get().add(slots.at(i, cell)) };
+                unsafe { *ptr.get().add(slots.at(k, (r.target + j) as usize)) = gi };
+                let m = (gi + gi).as_f64();
+                [
+                    (m * ci[0]) as f32,
+                    (m * ci[1]) as f32,
+                    (m * ci[2]) as f32,
+                    0.0,
+                ]
+            };
+            // SAFETY: `FixedLinks::new` puts every link in one run or in the rest, once, so
+            // `at` indexes the links (as many as the forces, asserted above) and is written by
+            // this task alone.
+            unsafe { *force_ptr.get().add(at) = f };
+        }
+    });
+    plan.rest.par_iter().with_min_len(1024).for_each(|&at| {
+        let link = &all[at as usize];
+        let f = if solid[link.cell as usize] {
+            [0.0; 4]
+        } else {
+            // SAFETY: as in `bounce_back_links`.
+            let read = |i: usize, cell: u32| unsafe { *ptr.get().add(slots.at(i, cell as usize)) };
+            let upstream_fluid = link.upstream != NO_UPSTREAM && !solid[link.upstream as usize];
+            let drho = || density_deviation(read, link.cell);
+            let (reflected, f) = reflect(link, upstream_fluid, read, drho, rho0);
+            let k = OPPOSITE[link.dir as usize];
+            unsafe { *ptr.get().add(slots.at(k, link.target as usize)) = reflected };
+            f
+        };
+        // SAFETY: as above.
+        unsafe { *force_ptr.get().add(at as usize) = f };
+    });
+}
+
 /// The moving links, in two phases: all reflected populations into `reflected` (reused between
 /// steps), then stored into their targets.
 pub fn bounce_back_moving_links<T: Real, S: Slots>(
@@ -228,6 +391,81 @@ mod tests {
     use crate::fluid::boundary::MovingLinkChecker;
     use crate::fluid::cpu::TestRng;
     use crate::fluid::cpu::in_place::Aligned;
+
+    /// The fixed links in runs give, to the bit, the populations and forces of the link-by-link
+    /// path: on a channel between two flat walls (runs) with an obstacle (q < 1/2) and a moving
+    /// lid (the link-by-link path), with two link cells covered by a body (zero force, nothing
+    /// written), one of them inside a run. The populations are random and non-zero, so a run that
+    /// read or wrote the wrong slot, or credited the wrong link, changes the result.
+    #[test]
+    fn fixed_links_in_runs_are_the_links_one_by_one() {
+        let grid = Grid::new(20, 6, 5);
+        let n = grid.cells();
+        let mut fixed = vec![false; n];
+        for x in 0..20 {
+            for y in 0..6 {
+                fixed[grid.index(x, y, 0)] = true;
+                fixed[grid.index(x, y, 4)] = true;
+            }
+        }
+        fixed[grid.index(9, 3, 2)] = true;
+        let mut links = Vec::new();
+        for cell in 0..n {
+            if fixed[cell] {
+                continue;
+            }
+            for (i, c) in C.iter().enumerate().skip(1) {
+                let [target, up] = grid.neighbours(cell, *c);
+                if !fixed[target] {
+                    continue;
+                }
+                let (q, u) = match grid.coords(target)[2] {
+                    0 => (0.5, [0.0; 3]),
+                    4 => (0.5, [0.02, 0.0, 0.0]),
+                    _ => (0.3, [0.0; 3]),
+                };
+                links.push(Link {
+                    cell: cell as u32,
+                    dir: i as u32,
+                    upstream: if fixed[up] { NO_UPSTREAM } else { up as u32 },
+                    target: target as u32,
+                    wall_velocity: u,
+                    q,
+                });
+            }
+        }
+        let checked = crate::fluid::boundary::check_fixed_links(&grid, &fixed, &links)
+            .expect("valid fixed links");
+        let arranged = FixedLinks::new(checked.clone());
+        let bottom = links
+            .iter()
+            .filter(|l| grid.coords(l.target as usize)[2] == 0);
+        assert!(
+            arranged.links_in_runs() * 10 >= bottom.count() * 9,
+            "the bottom wall's links are in runs: {} of {}",
+            arranged.links_in_runs(),
+            links.len()
+        );
+        let mut solid = fixed.clone();
+        solid[grid.index(7, 2, 1)] = true;
+        solid[grid.index(9, 3, 3)] = true;
+        let mut rng = TestRng(5);
+        let g0: Vec<f64> = (0..Q * n).map(|_| 0.01 + 0.02 * rng.uniform()).collect();
+        let slots = Aligned::new(grid);
+        let (mut want, mut got) = (g0.clone(), g0);
+        let mut want_f = vec![[1.0f32; 4]; links.len()];
+        let mut got_f = vec![[2.0f32; 4]; links.len()];
+        bounce_back_links(&grid, &checked, &solid, &mut want, &slots, &mut want_f, 1.0);
+        bounce_back_fixed_links(&grid, &arranged, &solid, &mut got, &slots, &mut got_f, 1.0);
+        let bits = |f: &[[f32; 4]]| f.iter().map(|v| v.map(f32::to_bits)).collect::<Vec<_>>();
+        assert_eq!(bits(&got_f), bits(&want_f), "forces");
+        let differing = got
+            .iter()
+            .zip(&want)
+            .filter(|(a, b)| a.to_bits() != b.to_bits())
+            .count();
+        assert_eq!(differing, 0, "{differing} populations differ");
+    }
 
     /// The moving links with the densities of recent cells reused give, to the bit, the lattice
     /// and forces of every link summing its own cell's density: with densities kept and found,

@@ -192,7 +192,7 @@ pub struct CpuFluid<T: Real> {
     /// In place: whether `current` is swapped (after an odd number of steps since it was last
     /// aligned); never with two lattices.
     swapped: bool,
-    links: CheckedLinks,
+    links: bounce_back_links::FixedLinks,
     forces: Vec<LinkForce>,
     moving: CheckedLinks,
     moving_forces: Vec<LinkForce>,
@@ -240,7 +240,7 @@ impl<T: Real> CpuFluid<T> {
             }),
             streaming,
             swapped: false,
-            links: CheckedLinks::default(),
+            links: bounce_back_links::FixedLinks::default(),
             forces: Vec::new(),
             moving: CheckedLinks::default(),
             moving_forces: Vec::new(),
@@ -256,7 +256,7 @@ impl<T: Real> CpuFluid<T> {
 
     /// The fixed and the moving links on `current`, whose populations `slots` finds.
     fn bounce_back<S: Slots>(&mut self, slots: &S) {
-        bounce_back_links::bounce_back_links(
+        bounce_back_links::bounce_back_fixed_links(
             &self.grid,
             &self.links,
             &self.solid,
@@ -374,7 +374,11 @@ impl<T: Real> FluidSolver for CpuFluid<T> {
     }
 
     fn set_links(&mut self, links: &[Link]) -> Result<(), FluidError> {
-        self.links = check_fixed_links(&self.grid, &self.fixed_solid, links)?;
+        self.links = bounce_back_links::FixedLinks::new(check_fixed_links(
+            &self.grid,
+            &self.fixed_solid,
+            links,
+        )?);
         self.forces = vec![[0.0; 4]; links.len()];
         Ok(())
     }
