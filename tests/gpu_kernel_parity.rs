@@ -151,7 +151,7 @@ fn bounce_back_links_matches_its_cpu_twin_with_random_q_and_wall_velocities() {
     let mut want = g.clone();
     let mut forces = vec![[0.0f32; 4]; links.len()];
     let checked = check_fixed_links(&grid, &solid, &links).expect("links are valid");
-    let aligned = ciliasim::fluid::cpu::in_place::Aligned::new(grid);
+    let aligned = ciliasim::fluid::cpu::in_place::Aligned::new(grid, grid.cells());
     bounce_back_links::bounce_back_links(
         &grid,
         &checked,

@@ -43,7 +43,9 @@ use std::ops::ControlFlow;
 
 /// Dimensions of a lattice, including any solid layers that hold wall links.
 /// Cell (x, y, z) has linear index x + nx (y + ny z); populations are stored structure-of-arrays,
-/// direction-major: population i of cell c sits at i * cells + c.
+/// direction-major: population i of cell c sits at i * cells + c wherever a backend hands them
+/// over (the CPU backend holds each direction's run a little further apart inside, see
+/// `cpu::direction_stride`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Grid {
     pub nx: usize,

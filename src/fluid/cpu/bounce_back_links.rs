@@ -24,7 +24,7 @@
 //! stored; they are stored after the fixed links, so a moving link that shadows a fixed one with
 //! the same (cell, direction) wins. Both take only [`CheckedLinks`].
 
-use super::in_place::Slots;
+use super::in_place::{Slots, assert_slots};
 use super::{Real, SharedMut};
 use crate::fluid::boundary::CheckedLinks;
 use crate::fluid::{Grid, Link, LinkForce, NO_UPSTREAM};
@@ -109,7 +109,7 @@ pub fn bounce_back_links<T: Real, S: Slots>(
     let links = links.as_slice();
     assert_eq!(forces.len(), links.len(), "one force slot per link");
     assert_eq!(solid.len(), n, "one solid flag per cell");
-    assert_eq!(g.len(), Q * n, "19 populations per cell");
+    assert_slots(grid, g.len(), slots);
     let ptr = SharedMut::new(g.as_mut_ptr());
     links
         .par_iter()
@@ -227,9 +227,10 @@ impl FixedLinks {
     }
 }
 
-/// [`bounce_back_links`] of the links `links` arranges: the same populations and forces, with each run of half-way links at rest a copy. For such a link the
-/// formula of q >= 1/2 is g_i* / 1 + 0 g_k* - 0 = g_i*, which the run stores as it is (it can
-/// differ only in the sign of a zero, where g_i* is a zero); on the 16 x 16 array's walls
+/// [`bounce_back_links`] of the links `links` arranges: the same populations and forces, with
+/// each run of half-way links at rest a copy. For such a link the formula of q >= 1/2 is
+/// g_i* / 1 + 0 g_k* - 0 = g_i*, which the run stores as it is (it can differ only in the sign
+/// of a zero, where g_i* is a zero); on the 16 x 16 array's walls
 /// (2.3 million links, all in runs) the link-by-link path spent two divisions, a load of g_k* and
 /// of the link's 32 bytes on each.
 pub fn bounce_back_fixed_links<T: Real, S: Slots>(
@@ -245,7 +246,7 @@ pub fn bounce_back_fixed_links<T: Real, S: Slots>(
     let all = links.as_slice();
     assert_eq!(forces.len(), all.len(), "one force slot per link");
     assert_eq!(solid.len(), n, "one solid flag per cell");
-    assert_eq!(g.len(), Q * n, "19 populations per cell");
+    assert_slots(grid, g.len(), slots);
     let plan = links;
     let ptr = SharedMut::new(g.as_mut_ptr());
     let force_ptr = SharedMut::new(forces.as_mut_ptr());
@@ -308,10 +309,9 @@ pub fn bounce_back_moving_links<T: Real, S: Slots>(
     forces: &mut [LinkForce],
     rho0: T,
 ) {
-    let n = grid.cells();
     let links = links.as_slice();
     assert_eq!(forces.len(), links.len(), "one force slot per link");
-    assert_eq!(g.len(), Q * n, "19 populations per cell");
+    assert_slots(grid, g.len(), slots);
     reflected.resize(links.len(), T::zero());
     {
         let g: &[T] = g;
@@ -484,8 +484,12 @@ mod tests {
         solid[grid.index(7, 2, 1)] = true;
         solid[grid.index(9, 3, 3)] = true;
         let mut rng = TestRng(5);
-        let g0: Vec<f64> = (0..Q * n).map(|_| 0.01 + 0.02 * rng.uniform()).collect();
-        let slots = Aligned::new(grid);
+        // Runs apart by the backend's stride, so that the padding after each run is there too.
+        let stride = crate::fluid::cpu::direction_stride(n);
+        let g0: Vec<f64> = (0..Q * stride)
+            .map(|_| 0.01 + 0.02 * rng.uniform())
+            .collect();
+        let slots = Aligned::new(grid, stride);
         let (mut want, mut got) = (g0.clone(), g0);
         let mut want_f = vec![[1.0f32; 4]; links.len()];
         let mut got_f = vec![[2.0f32; 4]; links.len()];
@@ -511,7 +515,10 @@ mod tests {
         let grid = Grid::new(16, 12, 20);
         let n = grid.cells();
         let mut rng = TestRng(7);
-        let g0: Vec<f64> = (0..Q * n).map(|_| 0.02 * (rng.uniform() - 0.5)).collect();
+        let stride = crate::fluid::cpu::direction_stride(n);
+        let g0: Vec<f64> = (0..Q * stride)
+            .map(|_| 0.02 * (rng.uniform() - 0.5))
+            .collect();
         // Groups of three cells, 64 apart, so that all three share one slot of the table: each
         // group's links go direction by direction through its cells, and every lookup after the
         // first evicts the one before, while the groups of cells that do not collide
@@ -557,7 +564,7 @@ mod tests {
         MovingLinkChecker::default()
             .check(&grid, &solid, &links, &mut checked)
             .expect("valid moving links");
-        let slots = Aligned::new(grid);
+        let slots = Aligned::new(grid, stride);
 
         let mut g = g0.clone();
         let mut reflected = Vec::new();

@@ -12,7 +12,7 @@
 
 use super::collide_lanes::{Chunk, ChunkCollision};
 use super::stream_collide::{Isa, StepNoise, WithOperator, with_operator};
-use super::{Real, SharedMut};
+use super::{Real, SharedMut, stride_of};
 use crate::fluid::{Grid, Relaxation, wrap};
 use crate::lattice::{C, OPPOSITE, Q};
 use rayon::prelude::*;
@@ -23,26 +23,46 @@ use rayon::prelude::*;
 pub trait Slots: Copy + Send + Sync {
     /// The index of f*_i(`cell`).
     fn at(&self, i: usize, cell: usize) -> usize;
+    /// The values of the lattice these slots lie in, for its users to assert: every slot of a
+    /// cell of the grid is below it.
+    fn lattice_len(&self) -> usize;
 }
 
-/// An aligned lattice: f*_i(x) at (x, i).
+/// Asserts that a lattice of `len` values is laid out as `slots` say and holds 19 runs of at
+/// least `grid`'s cells, so that every slot of a cell of the grid lies in it.
+pub(super) fn assert_slots<S: Slots>(grid: &Grid, len: usize, slots: &S) {
+    assert!(
+        len == slots.lattice_len() && len / Q >= grid.cells(),
+        "a lattice laid out as its slots, of 19 runs of at least {} cells, not {len} values",
+        grid.cells()
+    );
+}
+
+/// An aligned lattice: f*_i(x) at (x, i), direction i's run starting at `i * stride`.
 #[derive(Clone, Copy, Debug)]
 pub struct Aligned {
-    cells: usize,
+    stride: usize,
 }
 
 impl Aligned {
-    pub fn new(grid: Grid) -> Self {
-        Self {
-            cells: grid.cells(),
-        }
+    /// The aligned arrangement of a lattice on `grid` whose runs are `stride` values apart (at
+    /// least the grid's cells: `super::direction_stride` in the CPU backend).
+    pub fn new(grid: Grid, stride: usize) -> Self {
+        assert!(
+            stride >= grid.cells(),
+            "runs at least a lattice's cells apart"
+        );
+        Self { stride }
     }
 }
 
 impl Slots for Aligned {
     #[inline(always)]
     fn at(&self, i: usize, cell: usize) -> usize {
-        i * self.cells + cell
+        i * self.stride + cell
+    }
+    fn lattice_len(&self) -> usize {
+        Q * self.stride
     }
 }
 
@@ -50,22 +70,28 @@ impl Slots for Aligned {
 #[derive(Clone, Copy, Debug)]
 pub struct Swapped {
     grid: Grid,
-    cells: usize,
+    stride: usize,
 }
 
 impl Swapped {
-    pub fn new(grid: Grid) -> Self {
-        Self {
-            grid,
-            cells: grid.cells(),
-        }
+    /// The swapped arrangement of a lattice whose runs are `stride` values apart, as
+    /// [`Aligned::new`].
+    pub fn new(grid: Grid, stride: usize) -> Self {
+        assert!(
+            stride >= grid.cells(),
+            "runs at least a lattice's cells apart"
+        );
+        Self { grid, stride }
     }
 }
 
 impl Slots for Swapped {
     #[inline(always)]
     fn at(&self, i: usize, cell: usize) -> usize {
-        OPPOSITE[i] * self.cells + self.grid.neighbours(cell, C[i])[0]
+        OPPOSITE[i] * self.stride + self.grid.neighbours(cell, C[i])[0]
+    }
+    fn lattice_len(&self) -> usize {
+        Q * self.stride
     }
 }
 
@@ -94,9 +120,8 @@ pub fn stream_collide_in_place<T: Real>(
     force: [T; 3],
     noise: Option<&StepNoise>,
 ) {
-    let n = grid.cells();
-    assert_eq!(solid.len(), n, "one solid flag per cell");
-    assert_eq!(g.len(), Q * n, "19 populations per cell");
+    assert_eq!(solid.len(), grid.cells(), "one solid flag per cell");
+    stride_of(grid, g.len());
     struct InPlace<'a, T> {
         grid: &'a Grid,
         solid: &'a [bool],
@@ -130,7 +155,7 @@ fn rows<T: Real, K: ChunkCollision<T>, const L: usize>(
     swapped: bool,
     op: &K,
 ) {
-    let n = grid.cells();
+    let stride = stride_of(grid, g.len());
     let ptr = SharedMut::new(g.as_mut_ptr());
     let (nx, ny, nz) = (grid.nx, grid.ny, grid.nz);
     // The first index of the run of direction i holding the row's f_i (sign -1) or receiving its
@@ -158,10 +183,10 @@ fn rows<T: Real, K: ChunkCollision<T>, const L: usize>(
             for i in 0..Q {
                 let out = &mut buf[i * nx..(i + 1) * nx];
                 let (base, dx) = if swapped {
-                    (OPPOSITE[i] * n + nx * row, 0)
+                    (OPPOSITE[i] * stride + nx * row, 0)
                 } else {
                     let (start, dx) = run(i, y, z, -1);
-                    (i * n + start, dx)
+                    (i * stride + start, dx)
                 };
                 // SAFETY: the run base .. base + nx is this row's alone (see above), in range.
                 let from = unsafe { std::slice::from_raw_parts(ptr.get().add(base), nx) };
@@ -181,10 +206,10 @@ fn rows<T: Real, K: ChunkCollision<T>, const L: usize>(
             for i in 0..Q {
                 let values = &buf[i * nx..(i + 1) * nx];
                 let (base, dx) = if swapped {
-                    (i * n + nx * row, 0)
+                    (i * stride + nx * row, 0)
                 } else {
                     let (start, dx) = run(i, y, z, 1);
-                    (OPPOSITE[i] * n + start, dx)
+                    (OPPOSITE[i] * stride + start, dx)
                 };
                 if fluid_row {
                     // SAFETY: as above.
@@ -309,10 +334,10 @@ collide_row_for!(
 
 /// Turns a swapped lattice aligned, or an aligned one swapped: the slots (x, i) and
 /// (x + c_i, opposite(i)) of each pair of opposite directions trade values, for every cell,
-/// solid or not (the stored values move unchanged, whatever they hold).
+/// solid or not (the stored values move unchanged, whatever they hold); the runs' padding beyond
+/// the cells is left as it is.
 pub fn align<T: Real>(grid: &Grid, g: &mut [T]) {
-    let n = grid.cells();
-    assert_eq!(g.len(), Q * n, "19 populations per cell");
+    let stride = stride_of(grid, g.len());
     let ptr = SharedMut::new(g.as_mut_ptr());
     let nx = grid.nx;
     (0..grid.ny * grid.nz).into_par_iter().for_each(|row| {
@@ -323,10 +348,10 @@ pub fn align<T: Real>(grid: &Grid, g: &mut [T]) {
                 if o < i {
                     continue;
                 }
-                let there = o * n + grid.neighbours(cell, C[i])[0];
+                let there = o * stride + grid.neighbours(cell, C[i])[0];
                 // SAFETY: the pair {(x, i), (x + c_i, o)} with i < o is this cell's alone: the
                 // second slot is the first of no pair, and the second of only this one.
-                unsafe { std::ptr::swap(ptr.get().add(i * n + cell), ptr.get().add(there)) };
+                unsafe { std::ptr::swap(ptr.get().add(i * stride + cell), ptr.get().add(there)) };
             }
         }
     });
@@ -342,32 +367,38 @@ mod tests {
     fn both_arrangements_are_permutations_and_align_maps_one_onto_the_other() {
         let grid = Grid::new(5, 4, 3);
         let n = grid.cells();
+        // Runs apart by the CPU backend's stride, with padding after each direction's cells.
+        let stride = super::super::direction_stride(n);
+        assert!(stride > n);
         let at: [&dyn Fn(usize, usize) -> usize; 2] =
-            [&|i, c| Aligned::new(grid).at(i, c), &|i, c| {
-                Swapped::new(grid).at(i, c)
+            [&|i, c| Aligned::new(grid, stride).at(i, c), &|i, c| {
+                Swapped::new(grid, stride).at(i, c)
             }];
         for at in at {
-            let mut seen = vec![false; Q * n];
+            let mut seen = vec![false; Q * stride];
             for c in 0..n {
                 for i in 0..Q {
                     let k = at(i, c);
+                    assert!(k % stride < n, "slot {k} lies in a run's padding");
                     assert!(!seen[k], "slot {k} holds two values");
                     seen[k] = true;
                 }
             }
         }
-        // A swapped lattice whose value at the slot of f*_i(c) is i * n + c.
-        let swapped = Swapped::new(grid);
-        let mut g = vec![0.0f64; Q * n];
+        // A swapped lattice whose value at the slot of f*_i(c) is i * stride + c, and -1 in
+        // the padding.
+        let swapped = Swapped::new(grid, stride);
+        let mut g = vec![-1.0f64; Q * stride];
         for c in 0..n {
             for i in 0..Q {
-                g[swapped.at(i, c)] = (i * n + c) as f64;
+                g[swapped.at(i, c)] = (i * stride + c) as f64;
             }
         }
         let before = g.clone();
         align(&grid, &mut g);
         for (k, v) in g.iter().enumerate() {
-            assert_eq!(*v, k as f64, "slot {k} after alignment");
+            let want = if k % stride < n { k as f64 } else { -1.0 };
+            assert_eq!(*v, want, "slot {k} after alignment");
         }
         align(&grid, &mut g);
         assert_eq!(g, before, "the exchange is its own inverse");

@@ -66,8 +66,8 @@ pub trait Real:
     num_traits::Float + Send + Sync + Default + std::fmt::Debug + Widen + 'static
 {
     const NAME: &'static str;
-    /// A copy of `values` in this precision.
-    fn stored_copy(values: &[Self]) -> Populations;
+    /// `values`, held in this precision.
+    fn stored(values: Vec<Self>) -> Populations;
     /// `values` lent as one direction's deviations, in this precision.
     fn direction(values: &[Self]) -> DirectionValues<'_>;
     /// `values` lent as room for one direction's deviations, in this precision.
@@ -122,8 +122,8 @@ macro_rules! stream_collide_full_in {
 
 impl Real for f32 {
     const NAME: &'static str = "f32";
-    fn stored_copy(values: &[Self]) -> Populations {
-        Populations::F32(values.to_vec())
+    fn stored(values: Vec<Self>) -> Populations {
+        Populations::F32(values)
     }
     fn direction(values: &[Self]) -> DirectionValues<'_> {
         DirectionValues::F32(values)
@@ -148,8 +148,8 @@ impl Real for f32 {
 
 impl Real for f64 {
     const NAME: &'static str = "f64";
-    fn stored_copy(values: &[Self]) -> Populations {
-        Populations::F64(values.to_vec())
+    fn stored(values: Vec<Self>) -> Populations {
+        Populations::F64(values)
     }
     fn direction(values: &[Self]) -> DirectionValues<'_> {
         DirectionValues::F64(values)
@@ -182,8 +182,10 @@ pub struct CpuFluid<T: Real> {
     relaxation: Relaxation,
     rho0: f64,
     body_force: [f64; 3],
-    /// Post-collision deviations of the current step (structure-of-arrays).
-    /// Both lattices start on a cache line, so that a chunk's runs are whole lines.
+    /// Post-collision deviations of the current step (structure-of-arrays), direction i from
+    /// `i * stride` on ([`direction_stride`]: a little more than the cells, so that the 19 runs
+    /// of a chunk fall in different sets of the caches). Both lattices start on a cache line,
+    /// so that a chunk's runs are whole lines.
     current: AlignedBuf<T>,
     /// The other half of the ping-pong pair (empty when streaming in place).
     next: AlignedBuf<T>,
@@ -219,6 +221,7 @@ impl<T: Real> CpuFluid<T> {
     /// A fluid at rest at the rest density, in the lattices `streaming` keeps.
     pub fn with_streaming(setup: FluidSetup, streaming: Streaming) -> Result<Self, FluidError> {
         let n = setup.grid.cells();
+        let stride = direction_stride(n);
         if setup.solid.len() != n {
             return Err(FluidError::BadLength {
                 what: "solid mask",
@@ -233,9 +236,9 @@ impl<T: Real> CpuFluid<T> {
             relaxation: setup.relaxation,
             rho0: setup.rho0,
             body_force: setup.body_force,
-            current: AlignedBuf::zeroed(Q * n),
+            current: AlignedBuf::zeroed(Q * stride),
             next: AlignedBuf::zeroed(match streaming {
-                Streaming::TwoLattices => Q * n,
+                Streaming::TwoLattices => Q * stride,
                 Streaming::InPlace => 0,
             }),
             streaming,
@@ -304,8 +307,54 @@ impl<T: Real> CpuFluid<T> {
         dev
     }
 
+    /// Values from one direction's run of the lattice to the next's.
+    fn stride(&self) -> usize {
+        self.current.len() / Q
+    }
+
+    /// Where an aligned lattice of this fluid holds its populations.
+    fn aligned(&self) -> Aligned {
+        Aligned::new(self.grid, self.stride())
+    }
+
+    /// Where a swapped lattice of this fluid holds its populations.
+    fn swapped_slots(&self) -> Swapped {
+        Swapped::new(self.grid, self.stride())
+    }
+
+    /// The lattice's populations in the layout of [`FluidSolver::populations`] (population i of
+    /// cell c at i * cells + c), converted by `of`.
+    fn compact<U>(&self, of: impl Fn(T) -> U) -> Vec<U> {
+        let n = self.grid.cells();
+        let mut out = Vec::with_capacity(Q * n);
+        for run in self.current.chunks_exact(self.stride()) {
+            out.extend(run[..n].iter().map(|&v| of(v)));
+        }
+        out
+    }
+
+    /// Overwrites the lattice with `g`, in the layout of [`FluidSolver::populations`], converted
+    /// by `of`, if it holds 19 values a cell.
+    fn fill_compact<S: Copy>(&mut self, g: &[S], of: impl Fn(S) -> T) -> Result<(), FluidError> {
+        let n = self.grid.cells();
+        if g.len() != Q * n {
+            return Err(FluidError::BadLength {
+                what: "populations",
+                got: g.len(),
+                want: Q * n,
+            });
+        }
+        let stride = self.stride();
+        for (run, values) in self.current.chunks_exact_mut(stride).zip(g.chunks_exact(n)) {
+            for (d, s) in run.iter_mut().zip(values) {
+                *d = of(*s);
+            }
+        }
+        Ok(())
+    }
+
     /// Brings a swapped lattice back to aligned, where the host's reads and writes expect
-    /// population i of cell c at i * cells + c (one pass, at read-backs and uploads only).
+    /// population i of cell c at i * stride + c (one pass, at read-backs and uploads only).
     fn align(&mut self) {
         if self.swapped {
             in_place::align(&self.grid, &mut self.current);
@@ -321,6 +370,7 @@ impl<T: Real> CpuFluid<T> {
     ) {
         self.align();
         let n = self.grid.cells();
+        let stride = self.stride();
         for c in 0..n {
             if self.solid[c] {
                 continue;
@@ -329,7 +379,7 @@ impl<T: Real> CpuFluid<T> {
             let u = velocity(c).map(T::of);
             let drho = T::of(rho - self.rho0);
             for i in 0..Q {
-                self.current[i * n + c] = collide::equilibrium(i, drho, T::of(rho), u);
+                self.current[i * stride + c] = collide::equilibrium(i, drho, T::of(rho), u);
             }
         }
     }
@@ -338,9 +388,9 @@ impl<T: Real> CpuFluid<T> {
     pub fn mass(&self) -> f64 {
         let fluid = self.solid.iter().filter(|s| !**s).count() as f64;
         let dev = if self.swapped {
-            self.deviation_sum(&Swapped::new(self.grid))
+            self.deviation_sum(&self.swapped_slots())
         } else {
-            self.deviation_sum(&Aligned::new(self.grid))
+            self.deviation_sum(&self.aligned())
         };
         fluid * self.rho0 + dev
     }
@@ -398,9 +448,9 @@ impl<T: Real> FluidSolver for CpuFluid<T> {
         // Applied now rather than at the start of the step: the populations are the same
         // post-collision state either way, and the links must be checked against the new mask.
         if self.swapped {
-            self.update_nodes(changes, &Swapped::new(self.grid));
+            self.update_nodes(changes, &self.swapped_slots());
         } else {
-            self.update_nodes(changes, &Aligned::new(self.grid));
+            self.update_nodes(changes, &self.aligned());
         }
         apply_node_changes(&mut self.solid, changes);
         self.changes_pending = true;
@@ -440,9 +490,9 @@ impl<T: Real> FluidSolver for CpuFluid<T> {
             self.node_exchange.clear();
         }
         if self.swapped {
-            self.bounce_back(&Swapped::new(self.grid));
+            self.bounce_back(&self.swapped_slots());
         } else {
-            self.bounce_back(&Aligned::new(self.grid));
+            self.bounce_back(&self.aligned());
         }
         let noise = self
             .fluctuations
@@ -542,24 +592,24 @@ impl<T: Real> FluidSolver for CpuFluid<T> {
 
     fn populations(&mut self) -> Result<Vec<f64>, FluidError> {
         self.align();
-        Ok(self.current.iter().map(|v| v.as_f64()).collect())
+        Ok(self.compact(T::as_f64))
     }
 
     fn set_populations(&mut self, g: &[f64]) -> Result<(), FluidError> {
         self.align();
-        fill(&mut self.current, g, T::of)
+        self.fill_compact(g, T::of)
     }
 
     fn stored_populations(&mut self) -> Result<Populations, FluidError> {
         self.align();
-        Ok(T::stored_copy(&self.current))
+        Ok(T::stored(self.compact(|v| v)))
     }
 
     fn set_stored_populations(&mut self, g: &Populations) -> Result<(), FluidError> {
         self.align();
         match g {
-            Populations::F64(v) => fill(&mut self.current, v, T::of),
-            Populations::F32(v) => fill(&mut self.current, v, |x| T::of(x as f64)),
+            Populations::F64(v) => self.fill_compact(v, T::of),
+            Populations::F32(v) => self.fill_compact(v, |x| T::of(x as f64)),
         }
     }
 
@@ -568,9 +618,9 @@ impl<T: Real> FluidSolver for CpuFluid<T> {
         visit: &mut dyn FnMut(usize, DirectionValues<'_>) -> ControlFlow<()>,
     ) -> Result<(), FluidError> {
         self.align();
-        let n = self.grid.cells();
-        for (i, values) in self.current.chunks_exact(n).enumerate() {
-            if visit(i, T::direction(values)).is_break() {
+        let (n, stride) = (self.grid.cells(), self.stride());
+        for (i, run) in self.current.chunks_exact(stride).enumerate() {
+            if visit(i, T::direction(&run[..n])).is_break() {
                 return Ok(());
             }
         }
@@ -582,38 +632,47 @@ impl<T: Real> FluidSolver for CpuFluid<T> {
         fill: &mut dyn FnMut(usize, DirectionSlot<'_>) -> ControlFlow<()>,
     ) -> Result<(), FluidError> {
         self.align();
-        let n = self.grid.cells();
-        for (i, values) in self.current.chunks_exact_mut(n).enumerate() {
-            if fill(i, T::slot(values)).is_break() {
+        let (n, stride) = (self.grid.cells(), self.stride());
+        for (i, run) in self.current.chunks_exact_mut(stride).enumerate() {
+            if fill(i, T::slot(&mut run[..n])).is_break() {
                 return Ok(());
             }
         }
         Ok(())
     }
-
-    fn population_outside(&mut self, bound: f64) -> Result<Option<(usize, f64)>, FluidError> {
-        self.align();
-        // In place: the lattice is on the host already, so no copy of it is made.
-        Ok(crate::fluid::populations::first_outside(
-            &self.current,
-            bound,
-        ))
-    }
 }
 
-/// Overwrites `dst` with `src` converted by `of`, if the lengths agree.
-fn fill<T, S: Copy>(dst: &mut [T], src: &[S], of: impl Fn(S) -> T) -> Result<(), FluidError> {
-    if src.len() != dst.len() {
-        return Err(FluidError::BadLength {
-            what: "populations",
-            got: src.len(),
-            want: dst.len(),
-        });
-    }
-    for (d, s) in dst.iter_mut().zip(src) {
-        *d = of(*s);
-    }
-    Ok(())
+/// Values from the start of one direction's run of a CPU lattice of `cells` cells to the next's:
+/// the cells rounded up to a multiple of 1,024, plus 48. Direction i's run then starts 192 bytes
+/// (f32) or 384 bytes (f64) further into a 4 KiB page than direction i - 1's, so the 19 loads
+/// and 19 stores of a chunk, each at the same cell of its run, fall in 19 different sets of the
+/// L1 and L2 caches. Runs exactly `cells` apart start at the same offset of a page whenever the
+/// cells are a multiple of 1,024 (a cube whose edge is a multiple of 16, 256^3 say), and their
+/// 38 streams then contend for the same few sets of each cache: BGK at 256^3 ran at 47-48 MLUPS
+/// in f64 and 108-114 in f32 on 2 cores, against 62-69 and 134-140 with the runs spaced so
+/// (three alternated pairs, AMD EPYC with AVX2; `ciliasim bench`). The padding, at most 1,071
+/// values a direction, is never read as a cell and stays zero. A multiple of 16 values keeps
+/// every run on a cache line in both precisions.
+pub fn direction_stride(cells: usize) -> usize {
+    const ROUND: usize = 1024;
+    const SHIFT: usize = 48;
+    cells
+        .div_ceil(ROUND)
+        .checked_mul(ROUND)
+        .and_then(|c| c.checked_add(SHIFT))
+        .expect("a lattice's cell count, which the scene's limits bound, fits usize with room")
+}
+
+/// The stride of a lattice `g` of `len` values on `grid` (the CPU backend's are
+/// [`direction_stride`] apart, a test's may be the cells themselves), asserted to hold 19 runs
+/// of at least the grid's cells.
+pub fn stride_of(grid: &Grid, len: usize) -> usize {
+    assert!(
+        len.is_multiple_of(Q) && len / Q >= grid.cells(),
+        "a lattice of 19 runs of at least {} cells, not {len} values",
+        grid.cells()
+    );
+    len / Q
 }
 
 /// The processor's model name (Linux /proc/cpuinfo), or the architecture where that is unknown.
@@ -650,3 +709,49 @@ impl<T> SharedMut<T> {
 // SAFETY: every user writes only elements no other worker touches in the same parallel region.
 unsafe impl<T: Send> Send for SharedMut<T> {}
 unsafe impl<T: Send> Sync for SharedMut<T> {}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The 19 runs of a lattice start in 19 different 64-byte sets of a 4 KiB page (the L1's
+    /// sets, and the low bits of the L2's), each on a cache line, in both precisions: for cell
+    /// counts that are multiples of 1,024, whose runs `cells` apart would all share one set, and
+    /// for others; the padding stays below 1,072 values a run.
+    #[test]
+    fn the_runs_start_in_different_sets_of_a_page() {
+        let counts = [
+            1,
+            125,
+            1024,
+            27 * 4096,
+            192 * 192 * 192,
+            256 * 256 * 256,
+            480 * 102 * 480,
+        ];
+        for cells in counts {
+            let stride = direction_stride(cells);
+            assert!(
+                stride >= cells && stride - cells < 1072,
+                "{cells} cells: {stride}"
+            );
+            for size in [4usize, 8] {
+                assert!(
+                    (stride * size).is_multiple_of(64),
+                    "{cells} cells of {size} bytes"
+                );
+                let mut sets: Vec<usize> = (0..Q).map(|i| i * stride * size % 4096 / 64).collect();
+                sets.sort_unstable();
+                sets.dedup();
+                assert_eq!(sets.len(), Q, "{cells} cells of {size} bytes: {sets:?}");
+            }
+        }
+    }
+
+    /// A cell count whose stride would not fit a `usize` is refused, not wrapped.
+    #[test]
+    #[should_panic(expected = "fits usize")]
+    fn a_cell_count_at_the_limit_of_usize_is_refused() {
+        direction_stride(usize::MAX - 10);
+    }
+}

@@ -18,7 +18,7 @@
 
 use super::collide::Relaxation;
 use super::collide_lanes::{Chunk, ChunkCollision, Ladd, Mrt, TwoRate};
-use super::{Real, SharedMut};
+use super::{Real, SharedMut, stride_of};
 use crate::fluid::fluctuations::{NoiseModes, add_noise_lanes};
 use crate::fluid::{Grid, wrap};
 use crate::lattice::{C, Q};
@@ -126,18 +126,17 @@ pub(super) fn stream_collide_full<T: Real>(
     stores: Stores,
     noise: Option<&StepNoise>,
 ) {
-    let n = grid.cells();
-    assert_eq!(
-        src.len(),
-        Q * n,
-        "source lattice should hold 19 populations per cell"
-    );
+    stride_of(grid, src.len());
     assert_eq!(
         dst.len(),
-        Q * n,
-        "destination lattice should hold 19 populations per cell"
+        src.len(),
+        "the destination lattice should have the source's runs"
     );
-    assert_eq!(solid.len(), n, "solid mask should hold one flag per cell");
+    assert_eq!(
+        solid.len(),
+        grid.cells(),
+        "solid mask should hold one flag per cell"
+    );
     // The operator is chosen once here, not per cell, so the lane loops hold no branch.
     struct TwoLattices<'a, T> {
         grid: &'a Grid,
@@ -369,15 +368,15 @@ fn stream_collide_chunked<T: Real, K: ChunkCollision<T>, const L: usize>(
 
 /// Whether this step writes its full chunks with non-temporal stores: on x86-64, when `stores`
 /// asks for them and every chunk's 19 destination runs start on a cache line: the buffer does
-/// (the CPU backend's `AlignedBuf`), and both the lattice size and the row length are multiples of
-/// the chunk width `L` (64 bytes of values). Otherwise every store is an ordinary one; the values
-/// stored are the same either way.
+/// (the CPU backend's `AlignedBuf`), and both the stride of its runs and the row length are
+/// multiples of the chunk width `L` (64 bytes of values). Otherwise every store is an ordinary
+/// one; the values stored are the same either way.
 fn streaming_stores<T, const L: usize>(grid: &Grid, dst: &[T], stores: Stores) -> bool {
     stores == Stores::Streaming
         && cfg!(target_arch = "x86_64")
         && L * std::mem::size_of::<T>() == 64
         && (dst.as_ptr() as usize).is_multiple_of(64)
-        && grid.cells().is_multiple_of(L)
+        && (dst.len() / Q).is_multiple_of(L)
         && grid.nx.is_multiple_of(L)
 }
 
@@ -447,7 +446,7 @@ fn stream_collide_row<T: Real, K: ChunkCollision<T>, const L: usize>(
     streaming: bool,
 ) {
     let (nx, ny, nz) = (grid.nx, grid.ny, grid.nz);
-    let n = grid.cells();
+    let stride = stride_of(grid, src.len());
     let y = row % ny;
     let z = row / ny;
     // Start of the source row of each direction, wrapped periodically in y and z (`wrap` compares
@@ -461,7 +460,7 @@ fn stream_collide_row<T: Real, K: ChunkCollision<T>, const L: usize>(
     let rows: [[usize; 3]; 3] = sz.map(|sz| sy.map(|sy| nx * (sy + ny * sz)));
     let mut src_row = [0usize; Q];
     each!(i {
-        src_row[i] = i * n + rows[(1 - C[i][2]) as usize][(1 - C[i][1]) as usize];
+        src_row[i] = i * stride + rows[(1 - C[i][2]) as usize][(1 - C[i][1]) as usize];
     });
     let base = nx * row;
     let dst_ptr = out.get() as *const T;
@@ -502,7 +501,7 @@ fn stream_collide_row<T: Real, K: ChunkCollision<T>, const L: usize>(
                     &src_row,
                     out,
                     op,
-                    n,
+                    stride,
                     nx,
                     x0,
                     cell0,
@@ -519,7 +518,7 @@ fn stream_collide_row<T: Real, K: ChunkCollision<T>, const L: usize>(
                 src,
                 (!streaming).then_some(dst_ptr),
                 &src_row,
-                n,
+                stride,
                 nx,
                 x0,
                 cell0,
@@ -528,7 +527,7 @@ fn stream_collide_row<T: Real, K: ChunkCollision<T>, const L: usize>(
             op.apply(&mut g, cell0);
             // SAFETY: the chunk's cells lie in this row, which only this task writes; with
             // `streaming` the lattice meets the alignment `streaming_stores` checked.
-            unsafe { store(&g, out, n, cell0, mask, streaming) };
+            unsafe { store(&g, out, stride, cell0, mask, streaming) };
         }
         x0 += L;
     }
@@ -548,9 +547,9 @@ fn stream_collide_row<T: Real, K: ChunkCollision<T>, const L: usize>(
 /// and last chunks of a row took the general path before, half the chunks of a 60-cell row.
 ///
 /// # Safety
-/// `src` holds `Q * n` values and `src_row` the starts of the chunk's source rows as
-/// `stream_collide_row` computes them (rows of `nx` values); `out` points to a lattice of `Q * n`
-/// values whose cells `cell0 .. cell0 + L` no other thread touches meanwhile; `x0 + L <= nx`,
+/// `src` holds `Q * stride` values and `src_row` the starts of the chunk's source rows as
+/// `stream_collide_row` computes them (rows of `nx` values); `out` points to a lattice of
+/// `Q * stride` values whose cells `cell0 .. cell0 + L` no other thread touches meanwhile; `x0 + L <= nx`,
 /// `ends` is `(x0 == 0, x0 + L == nx)`, and `keep`, when given, has `L` flags; with `streaming`,
 /// the lattice meets the alignment that `streaming_stores` checked.
 #[expect(
@@ -564,7 +563,7 @@ unsafe fn fluid_chunk<T: Real, K: ChunkCollision<T>, const L: usize>(
     src_row: &[usize; Q],
     out: SharedMut<T>,
     op: &K,
-    n: usize,
+    stride: usize,
     nx: usize,
     x0: usize,
     cell0: usize,
@@ -580,15 +579,16 @@ unsafe fn fluid_chunk<T: Real, K: ChunkCollision<T>, const L: usize>(
     let d = out.get();
     each!(i {
         // The source of cell x0 in direction i is x0 - c_x of its source row, which starts at
-        // src_row[i] = i n + (start of a row within the direction). Away from the row's ends the
-        // chunk's L sources lie inside that row; a first chunk with c_x = 1 starts one value
-        // before it, at src_row[i] - 1 >= i n - 1 >= 0 (i >= 1 here); a last chunk with c_x = -1
-        // ends one value after it, at src_row[i] + nx <= (i + 1) n <= Q n - 1 (i <= Q - 2 here).
+        // src_row[i] = i stride + (start of a row within the direction). Away from the row's
+        // ends the chunk's L sources lie inside that row; a first chunk with c_x = 1 starts one
+        // value before it, at src_row[i] - 1 >= i stride - 1 >= 0 (i >= 1 here); a last chunk
+        // with c_x = -1 ends one value after it, at src_row[i] + nx <= i stride + cells <=
+        // (i + 1) stride <= Q stride - 1 (i <= Q - 2 here).
         let from = (src_row[i] + x0).wrapping_add_signed(-(C[i][0] as isize));
         // As `prefetch` asks: the lines of the chunk `PREFETCH_AHEAD` cells on.
         prefetch_lines::<T, L>(
             s.wrapping_add(from + PREFETCH_AHEAD),
-            (!streaming).then(|| d.wrapping_add(i * n + cell0 + PREFETCH_AHEAD) as *const T),
+            (!streaming).then(|| d.wrapping_add(i * stride + cell0 + PREFETCH_AHEAD) as *const T),
         );
         // SAFETY: `from .. from + L` lies in `src`, as said above.
         unsafe { std::ptr::copy_nonoverlapping(s.add(from), g[i].as_mut_ptr(), L) };
@@ -612,14 +612,14 @@ unsafe fn fluid_chunk<T: Real, K: ChunkCollision<T>, const L: usize>(
         for (l, _) in keep.iter().enumerate().filter(|(_, k)| **k) {
             for (i, gi) in g.iter_mut().enumerate() {
                 // SAFETY: cell cell0 + l of direction i, inside the lattice and this task's.
-                gi[l] = unsafe { *d.add(i * n + cell0 + l) };
+                gi[l] = unsafe { *d.add(i * stride + cell0 + l) };
             }
         }
     }
     each!(i {
-        // SAFETY: per the contract, i * n + cell0 + L <= Q * n, the cells are this task's, and
-        // with `streaming` the run starts on a cache line.
-        unsafe { store_run(&g[i], d.add(i * n + cell0), streaming) };
+        // SAFETY: per the contract, i * stride + cell0 + L <= Q * stride, the cells are this
+        // task's, and with `streaming` the run starts on a cache line.
+        unsafe { store_run(&g[i], d.add(i * stride + cell0), streaming) };
     });
 }
 
@@ -728,7 +728,7 @@ fn prefetch<T, const L: usize>(
     src: &[T],
     dst: Option<*const T>,
     src_row: &[usize; Q],
-    n: usize,
+    stride: usize,
     nx: usize,
     x0: usize,
     cell0: usize,
@@ -737,7 +737,7 @@ fn prefetch<T, const L: usize>(
         // Wrapping arithmetic: a prefetch past the end of the lattice is harmless, a pointer
         // formed by `add` past it would not be.
         let s = src.as_ptr().wrapping_add(src_row[i] + x0 + PREFETCH_AHEAD);
-        let d = dst.map(|d| d.wrapping_add(i * n + cell0 + PREFETCH_AHEAD));
+        let d = dst.map(|d| d.wrapping_add(i * stride + cell0 + PREFETCH_AHEAD));
         prefetch_lines::<T, L>(s, d);
         if x0 == 0 && C[i][0] == 1 {
             // The wrapped source of the next row's first cell, x = nx - 1 of its source row:
@@ -800,14 +800,14 @@ fn prefetch_lines<T, const L: usize>(s: *const T, d: Option<*const T>) {
 /// fluid cells with `streaming` as whole cache lines by non-temporal stores.
 ///
 /// # Safety
-/// `out` must point to a lattice of `Q * n` values, `cell0 + mask.len() <= n`, and no other thread
-/// may touch those cells meanwhile. With `streaming`, `L` values of `T` must be 64 bytes and every
-/// `out + i * n + cell0` must lie on a 64-byte boundary.
+/// `out` must point to a lattice of `Q * stride` values, `cell0 + mask.len() <= stride`, and no
+/// other thread may touch those cells meanwhile. With `streaming`, `L` values of `T` must be 64 bytes and every
+/// `out + i * stride + cell0` must lie on a 64-byte boundary.
 #[inline(always)]
 unsafe fn store<T: Real, const L: usize>(
     g: &Chunk<T, L>,
     out: SharedMut<T>,
-    n: usize,
+    stride: usize,
     cell0: usize,
     mask: &[bool],
     streaming: bool,
@@ -816,16 +816,16 @@ unsafe fn store<T: Real, const L: usize>(
     let full = mask.len() == L && !mask.iter().any(|s| *s);
     if full {
         each!(i {
-            // SAFETY: per the contract, i * n + cell0 + L <= Q * n, the range is ours, and with
-            // `streaming` it starts on a cache line.
-            unsafe { store_run(&g[i], p.add(i * n + cell0), streaming) };
+            // SAFETY: per the contract, i * stride + cell0 + L <= Q * stride, the range is ours,
+            // and with `streaming` it starts on a cache line.
+            unsafe { store_run(&g[i], p.add(i * stride + cell0), streaming) };
         });
     } else {
         for (l, s) in mask.iter().enumerate() {
             if !s {
                 for i in 0..Q {
                     // SAFETY: as above, for the single cell cell0 + l.
-                    unsafe { *p.add(i * n + cell0 + l) = g[i][l] };
+                    unsafe { *p.add(i * stride + cell0 + l) = g[i][l] };
                 }
             }
         }

@@ -3,10 +3,10 @@
 //! Collision conserves mass and adds F to the momentum, so the physical (half-force) velocity of the
 //! step is u = (sum_i c_i g_i* - F/2) / rho. Only called when output or coupling asks for fields.
 
-use super::Real;
 #[cfg(test)]
 use super::collide::moments;
 use super::collide_lanes::{Chunk, moments as lane_moments};
+use super::{Real, stride_of};
 use crate::fluid::{Fields, Grid, GuardStats};
 use crate::lattice::Q;
 use rayon::prelude::*;
@@ -19,13 +19,16 @@ pub fn update_fields<T: Real>(
     force: [f64; 3],
 ) -> Fields {
     let n = grid.cells();
+    let stride = stride_of(grid, g.len());
     let mut density = vec![0.0; n];
     let mut velocity = vec![[0.0; 3]; n];
     density
         .par_chunks_mut(TASK_CELLS)
         .zip(velocity.par_chunks_mut(TASK_CELLS))
         .enumerate()
-        .for_each(|(k, (rho, u))| block_fields(n, solid, g, rho0, force, k * TASK_CELLS, rho, u));
+        .for_each(|(k, (rho, u))| {
+            block_fields(stride, solid, g, rho0, force, k * TASK_CELLS, rho, u)
+        });
     Fields { density, velocity }
 }
 
@@ -47,6 +50,7 @@ pub fn guard_stats<T: Real>(
     force: [f64; 3],
 ) -> GuardStats {
     let n = grid.cells();
+    let stride = stride_of(grid, g.len());
     let mut rho = vec![0.0; GUARD_BLOCK.min(n)];
     let mut u = vec![[0.0; 3]; GUARD_BLOCK.min(n)];
     let mut stats = GuardStats::start();
@@ -57,7 +61,16 @@ pub fn guard_stats<T: Real>(
             .zip(u[..len].par_chunks_mut(TASK_CELLS))
             .enumerate()
             .for_each(|(k, (rho, u))| {
-                block_fields(n, solid, g, rho0, force, start + k * TASK_CELLS, rho, u)
+                block_fields(
+                    stride,
+                    solid,
+                    g,
+                    rho0,
+                    force,
+                    start + k * TASK_CELLS,
+                    rho,
+                    u,
+                )
             });
         for k in 0..len {
             stats.add(start + k, solid[start + k], rho[k], u[k]);
@@ -70,8 +83,8 @@ pub fn guard_stats<T: Real>(
 /// direction, which the compiler adds with vector instructions.
 const LANES: usize = 16;
 
-/// Density and velocity of cells `start .. start + rho.len()` of a lattice of `n` cells into
-/// `rho` and `u` (rest density and no velocity in a solid cell).
+/// Density and velocity of cells `start .. start + rho.len()` of a lattice whose runs are `stride`
+/// values apart into `rho` and `u` (rest density and no velocity in a solid cell).
 ///
 /// The cells go `LANES` at a time: each direction's values of those cells are one run of the
 /// structure-of-arrays lattice, and the moments are the chunked kernel's own
@@ -84,7 +97,7 @@ const LANES: usize = 16;
     reason = "the lattice, where the cells lie in it, and the two outputs"
 )]
 fn block_fields<T: Real>(
-    n: usize,
+    stride: usize,
     solid: &[bool],
     g: &[T],
     rho0: f64,
@@ -99,7 +112,7 @@ fn block_fields<T: Real>(
         let len = rho.len();
         let mut chunk: Chunk<T, LANES> = [[T::zero(); LANES]; Q];
         for (i, lanes) in chunk.iter_mut().enumerate() {
-            lanes[..len].copy_from_slice(&g[i * n + c0..i * n + c0 + len]);
+            lanes[..len].copy_from_slice(&g[i * stride + c0..i * stride + c0 + len]);
         }
         let (drho, j) = lane_moments(&chunk);
         for l in 0..len {
@@ -115,11 +128,11 @@ fn block_fields<T: Real>(
     }
 }
 
-/// Density and velocity of cell `c` of a lattice of `n` cells (rest density and no velocity in a
-/// solid cell): the definition [`block_fields`] is tested against.
+/// Density and velocity of cell `c` of a lattice whose runs are `stride` values apart (rest
+/// density and no velocity in a solid cell): the definition [`block_fields`] is tested against.
 #[cfg(test)]
 fn cell_fields<T: Real>(
-    n: usize,
+    stride: usize,
     solid: &[bool],
     g: &[T],
     rho0: f64,
@@ -131,7 +144,7 @@ fn cell_fields<T: Real>(
     }
     let mut local = [T::zero(); Q];
     for (i, v) in local.iter_mut().enumerate() {
-        *v = g[i * n + c];
+        *v = g[i * stride + c];
     }
     let (drho, j) = moments(&local);
     let rho = rho0 + drho.as_f64();
@@ -179,15 +192,17 @@ mod tests {
 
     /// The fields formed 16 cells at a time are those of the cell-by-cell definition to the bit,
     /// in both precisions, on a lattice whose cell count is not a multiple of the lanes or of a
-    /// task, with solid cells, a force, and a non-finite value.
+    /// task, with solid cells, a force, and a non-finite value, its runs padded as the CPU
+    /// backend's are.
     #[test]
     fn the_fields_by_lanes_are_those_of_each_cell() {
         let grid = Grid::new(23, 19, 21);
         let n = grid.cells();
         assert!(!n.is_multiple_of(LANES) && n > 2 * TASK_CELLS);
+        let stride = crate::fluid::cpu::direction_stride(n);
         let solid: Vec<bool> = (0..n).map(|c| c % 7 == 3).collect();
-        let mut g64 = deviations(Q * n, 11);
-        g64[5 * n + 4000] = f64::NAN;
+        let mut g64 = deviations(Q * stride, 11);
+        g64[5 * stride + 4000] = f64::NAN;
         let force = [2e-5, 1e-6, -3e-5];
         let same = |a: f64, b: f64| a.to_bits() == b.to_bits();
         let check = |fields: Fields, each: &dyn Fn(usize) -> (f64, [f64; 3]), name: &str| {
@@ -202,14 +217,14 @@ mod tests {
         let f64_fields = update_fields(&grid, &solid, &g64, 1.0, force);
         check(
             f64_fields,
-            &|c| cell_fields(n, &solid, &g64, 1.0, force, c),
+            &|c| cell_fields(stride, &solid, &g64, 1.0, force, c),
             "f64",
         );
         let g32: Vec<f32> = g64.iter().map(|&v| v as f32).collect();
         let f32_fields = update_fields(&grid, &solid, &g32, 1.0, force);
         check(
             f32_fields,
-            &|c| cell_fields(n, &solid, &g32, 1.0, force, c),
+            &|c| cell_fields(stride, &solid, &g32, 1.0, force, c),
             "f32",
         );
     }

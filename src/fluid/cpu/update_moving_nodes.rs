@@ -14,7 +14,7 @@
 
 use super::Real;
 use super::collide::equilibrium;
-use super::in_place::Slots;
+use super::in_place::{Slots, assert_slots};
 use crate::fluid::{COVERED, Grid, NodeChange, NodeExchange};
 use crate::lattice::{C, Q};
 
@@ -29,8 +29,7 @@ pub fn update_moving_nodes<T: Real, S: Slots>(
     exchange: &mut Vec<NodeExchange>,
     rho0: T,
 ) {
-    let n = grid.cells();
-    assert_eq!(g.len(), Q * n, "19 populations per cell");
+    assert_slots(grid, g.len(), slots);
     exchange.clear();
     let moments = |g: &[T], cell: usize| -> NodeExchange {
         let mut m = [T::zero(); 3];
