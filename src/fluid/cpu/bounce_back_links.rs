@@ -105,33 +105,63 @@ pub fn bounce_back_links<T: Real, S: Slots>(
     forces: &mut [LinkForce],
     rho0: T,
 ) {
-    let n = grid.cells();
     let links = links.as_slice();
-    assert_eq!(forces.len(), links.len(), "one force slot per link");
-    assert_eq!(solid.len(), n, "one solid flag per cell");
-    assert_slots(grid, g.len(), slots);
+    check_fixed_inputs(grid, links.len(), forces.len(), solid, g.len(), slots);
     let ptr = SharedMut::new(g.as_mut_ptr());
     links
         .par_iter()
         .zip(forces.par_iter_mut())
         .for_each(|(link, force)| {
-            if solid[link.cell as usize] {
-                *force = [0.0; 4];
-                return;
-            }
-            // SAFETY: checked fixed links read only fluid cells and write only population k of
-            // their own fixed solid target, and no two share a (cell, direction) and so a
-            // (target, k) pair; every population has one slot in either arrangement, so reads
-            // and writes never alias. Indices were range-checked when the links were.
-            let read = |i: usize, cell: u32| unsafe { *ptr.get().add(slots.at(i, cell as usize)) };
-            let upstream_fluid = link.upstream != NO_UPSTREAM && !solid[link.upstream as usize];
-            let drho = || density_deviation(read, link.cell);
-            let (reflected, f) = reflect(link, upstream_fluid, read, drho, rho0);
-            let k = OPPOSITE[link.dir as usize];
-            // SAFETY: see above; the target slot is owned by this link alone.
-            unsafe { *ptr.get().add(slots.at(k, link.target as usize)) = reflected };
-            *force = f;
+            // SAFETY: `link` is one of the checked fixed links, on the lattice checked above.
+            *force = unsafe { fixed_link(link, solid, ptr, slots, rho0) };
         });
+}
+
+/// Asserts what the fixed links' kernels need: one force slot per link, one solid flag per cell
+/// and a lattice laid out as `slots` say.
+fn check_fixed_inputs<S: Slots>(
+    grid: &Grid,
+    links: usize,
+    forces: usize,
+    solid: &[bool],
+    lattice: usize,
+    slots: &S,
+) {
+    assert_eq!(forces, links, "one force slot per link");
+    assert_eq!(solid.len(), grid.cells(), "one solid flag per cell");
+    assert_slots(grid, lattice, slots);
+}
+
+/// Bounces back one fixed link in the lattice behind `ptr` and returns its force (none from a
+/// cell that is solid this step).
+///
+/// # Safety
+/// `link` must be one of a list of checked fixed links (`check_fixed_links`) on the lattice
+/// behind `ptr`, laid out as `slots` say, of the grid `solid` masks, and no other thread may
+/// bounce back the same link meanwhile. Checked fixed links read only fluid cells and write only
+/// population k of their own fixed solid target, and no two share a (cell, direction) and so a
+/// (target, k) pair; every population has one slot in either arrangement, so reads and writes
+/// never alias. Indices were range-checked when the links were.
+#[inline(always)]
+unsafe fn fixed_link<T: Real, S: Slots>(
+    link: &Link,
+    solid: &[bool],
+    ptr: SharedMut<T>,
+    slots: &S,
+    rho0: T,
+) -> LinkForce {
+    if solid[link.cell as usize] {
+        return [0.0; 4];
+    }
+    // SAFETY: per the contract, the link's reads lie in the lattice and no thread writes them.
+    let read = |i: usize, cell: u32| unsafe { *ptr.get().add(slots.at(i, cell as usize)) };
+    let upstream_fluid = link.upstream != NO_UPSTREAM && !solid[link.upstream as usize];
+    let drho = || density_deviation(read, link.cell);
+    let (reflected, f) = reflect(link, upstream_fluid, read, drho, rho0);
+    let k = OPPOSITE[link.dir as usize];
+    // SAFETY: per the contract, the target slot is owned by this link alone.
+    unsafe { *ptr.get().add(slots.at(k, link.target as usize)) = reflected };
+    f
 }
 
 /// Checked fixed links arranged for [`bounce_back_fixed_links`]: runs of half-way links at rest
@@ -242,11 +272,8 @@ pub fn bounce_back_fixed_links<T: Real, S: Slots>(
     forces: &mut [LinkForce],
     rho0: T,
 ) {
-    let n = grid.cells();
     let all = links.as_slice();
-    assert_eq!(forces.len(), all.len(), "one force slot per link");
-    assert_eq!(solid.len(), n, "one solid flag per cell");
-    assert_slots(grid, g.len(), slots);
+    check_fixed_inputs(grid, all.len(), forces.len(), solid, g.len(), slots);
     let plan = links;
     let ptr = SharedMut::new(g.as_mut_ptr());
     let force_ptr = SharedMut::new(forces.as_mut_ptr());
@@ -280,19 +307,9 @@ pub fn bounce_back_fixed_links<T: Real, S: Slots>(
         }
     });
     plan.rest.par_iter().with_min_len(1024).for_each(|&at| {
-        let link = &all[at as usize];
-        let f = if solid[link.cell as usize] {
-            [0.0; 4]
-        } else {
-            // SAFETY: as in `bounce_back_links`.
-            let read = |i: usize, cell: u32| unsafe { *ptr.get().add(slots.at(i, cell as usize)) };
-            let upstream_fluid = link.upstream != NO_UPSTREAM && !solid[link.upstream as usize];
-            let drho = || density_deviation(read, link.cell);
-            let (reflected, f) = reflect(link, upstream_fluid, read, drho, rho0);
-            let k = OPPOSITE[link.dir as usize];
-            unsafe { *ptr.get().add(slots.at(k, link.target as usize)) = reflected };
-            f
-        };
+        // SAFETY: the link is one of the checked fixed links (`FixedLinks::new` keeps them), on
+        // the lattice checked above, and in the rest once.
+        let f = unsafe { fixed_link(&all[at as usize], solid, ptr, slots, rho0) };
         // SAFETY: as above.
         unsafe { *force_ptr.get().add(at as usize) = f };
     });
