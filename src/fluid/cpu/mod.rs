@@ -183,9 +183,9 @@ pub struct CpuFluid<T: Real> {
     rho0: f64,
     body_force: [f64; 3],
     /// Post-collision deviations of the current step (structure-of-arrays), direction i from
-    /// `i * stride` on ([`direction_stride`]: a little more than the cells, so that the 19 runs
-    /// of a chunk fall in different sets of the caches). Both lattices start on a cache line,
-    /// so that a chunk's runs are whole lines.
+    /// `i * stride` on ([`direction_stride`] with two lattices: a little more than the cells, so
+    /// that the 19 runs of a chunk fall in different sets of the caches; the cells in place).
+    /// Both lattices start on a cache line, so that a chunk's runs are whole lines.
     current: AlignedBuf<T>,
     /// The other half of the ping-pong pair (empty when streaming in place).
     next: AlignedBuf<T>,
@@ -221,7 +221,13 @@ impl<T: Real> CpuFluid<T> {
     /// A fluid at rest at the rest density, in the lattices `streaming` keeps.
     pub fn with_streaming(setup: FluidSetup, streaming: Streaming) -> Result<Self, FluidError> {
         let n = setup.grid.cells();
-        let stride = direction_stride(n);
+        // In place, the rows are copied into a buffer and back, and the spaced runs measured 3-8 %
+        // slower at 256^3 (BGK f32 83-91 against 91-94 MLUPS, four alternated pairs), so that
+        // lattice keeps its runs the cells apart.
+        let stride = match streaming {
+            Streaming::TwoLattices => direction_stride(n),
+            Streaming::InPlace => n,
+        };
         if setup.solid.len() != n {
             return Err(FluidError::BadLength {
                 what: "solid mask",
