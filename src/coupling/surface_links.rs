@@ -18,6 +18,7 @@
 use super::Owner;
 use super::geometry::Triangle;
 use crate::fluid::links::Layout;
+use crate::fluid::prefetch_line;
 use crate::lattice::{C, OPPOSITE, Q, velocity};
 use glam::DVec3;
 use rayon::prelude::*;
@@ -425,25 +426,11 @@ impl TablePart {
             if let Some(ahead) = crossings.get(i + PREFETCH_AHEAD)
                 && let Some(entry) = head.get((ahead.cell() as usize).wrapping_sub(first))
             {
-                prefetch(entry);
+                prefetch_line(entry);
             }
             self.insert(head, first, *c);
         }
     }
-}
-
-/// Asks for the cache line of `entry` ahead of its use; a hint with no effect on any value.
-#[inline(always)]
-fn prefetch(entry: &CellEntry) {
-    #[cfg(target_arch = "x86_64")]
-    // SAFETY: a prefetch reads nothing into the program and never faults.
-    unsafe {
-        std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(
-            entry as *const CellEntry as *const i8,
-        );
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    let _ = entry;
 }
 
 #[cfg(test)]

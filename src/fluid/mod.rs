@@ -135,6 +135,22 @@ pub fn wrap(v: i64, n: usize) -> usize {
     }
 }
 
+/// Asks for the cache line of `value` ahead of its use (x86-64; nothing elsewhere): a hint with no
+/// effect on any value, for loops whose next loads are scattered (the coupling's table of
+/// crossings, the moving links' populations).
+#[inline(always)]
+pub(crate) fn prefetch_line<T>(value: &T) {
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: a prefetch reads nothing into the program and never faults.
+    unsafe {
+        std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(
+            value as *const T as *const i8,
+        );
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = value;
+}
+
 /// What a fluid backend needs to start: the lattice, its solid cells, the operator and the rest density.
 #[derive(Clone, Debug)]
 pub struct FluidSetup {

@@ -27,7 +27,7 @@
 use super::in_place::{Slots, assert_slots};
 use super::{Real, SharedMut};
 use crate::fluid::boundary::CheckedLinks;
-use crate::fluid::{Grid, Link, LinkForce, NO_UPSTREAM};
+use crate::fluid::{Grid, Link, LinkForce, NO_UPSTREAM, prefetch_line};
 use crate::lattice::{C, OPPOSITE, Q, W};
 use rayon::prelude::*;
 
@@ -346,7 +346,7 @@ pub fn bounce_back_moving_links<T: Real, S: Slots>(
                         && !known.holds(ahead.cell)
                     {
                         for d in 0..Q {
-                            prefetch_value(&g[slots.at(d, ahead.cell as usize)]);
+                            prefetch_line(&g[slots.at(d, ahead.cell as usize)]);
                         }
                     }
                     let drho = || known.of(link.cell, || density_deviation(read, link.cell));
@@ -377,20 +377,6 @@ pub fn bounce_back_moving_links<T: Real, S: Slots>(
 /// 16 x 16 array's 840,000 moving links, the links' stage went from 31.0-32.0 to 28.5-29.5 ms a
 /// step (two threads, two alternated runs each).
 const DENSITY_AHEAD: usize = 8;
-
-/// Asks for the cache line of `value` ahead of its use; a hint with no effect on any value.
-#[inline(always)]
-fn prefetch_value<T>(value: &T) {
-    #[cfg(target_arch = "x86_64")]
-    // SAFETY: a prefetch reads nothing into the program and never faults.
-    unsafe {
-        std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(
-            value as *const T as *const i8,
-        );
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    let _ = value;
-}
 
 /// Moving links per task of the reflection phase; each task keeps its own [`RecentDensities`].
 const DENSITY_RUN: usize = 2048;
