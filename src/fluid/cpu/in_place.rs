@@ -31,11 +31,8 @@ pub trait Slots: Copy + Send + Sync {
 /// Asserts that a lattice of `len` values is laid out as `slots` say and holds 19 runs of at
 /// least `grid`'s cells, so that every slot of a cell of the grid lies in it.
 pub(super) fn assert_slots<S: Slots>(grid: &Grid, len: usize, slots: &S) {
-    assert!(
-        len == slots.lattice_len() && len / Q >= grid.cells(),
-        "a lattice laid out as its slots, of 19 runs of at least {} cells, not {len} values",
-        grid.cells()
-    );
+    stride_of(grid, len);
+    assert_eq!(len, slots.lattice_len(), "a lattice laid out as its slots");
 }
 
 /// An aligned lattice: f*_i(x) at (x, i), direction i's run starting at `i * stride`.
