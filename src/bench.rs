@@ -341,7 +341,10 @@ impl Runner {
     /// Runs `steps` steps and returns when they are finished.
     fn run(&mut self, steps: usize) -> Result<(), FluidError> {
         match self {
-            Runner::Cpu(s) => (0..steps).try_for_each(|_| s.step()),
+            Runner::Cpu(s) => {
+                (0..steps).try_for_each(|_| s.step())?;
+                s.finish()
+            }
             Runner::Gpu(g) => {
                 g.steps(steps)?;
                 g.finish()
@@ -588,13 +591,11 @@ pub fn measure_scene(
     for _ in 0..warmup {
         sim.step().map_err(|e| err(e.to_string()))?;
     }
-    // Waiting for the queue brackets the timed steps on the GPU: they start from an idle device
-    // and end when it is done. The guard, which reads the fields back whole (seconds a step on a
-    // software adapter for a large array), checks the run after the timing.
-    let wait = |sim: &mut crate::sim::Simulation| match sim.fluid_mut().gpu_mut() {
-        Some(gpu) => gpu.finish(),
-        None => Ok(()),
-    };
+    // Waiting for the backend brackets the timed steps: they start from an idle device (or no
+    // stream-collide in flight on the CPU) and end when the last is done. The guard, which reads
+    // the fields back whole (seconds a step on a software adapter for a large array), checks the
+    // run after the timing.
+    let wait = |sim: &mut crate::sim::Simulation| sim.fluid_mut().finish();
     wait(&mut sim)?;
     let before = sim.stage_times();
     let start = Instant::now();

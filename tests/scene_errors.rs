@@ -125,7 +125,7 @@ fn a_domain_larger_than_memory_is_refused_before_allocating() {
 /// A GPU run keeps its populations on the device: its host estimate counts the masks (6 bytes a
 /// cell) and what one direction of populations passes through on its way to or from a
 /// checkpoint (16 bytes a cell), not two lattices. The same scene on the CPU counts two lattices
-/// at its precision and the mask (2 x 19 x 8 + 1 bytes a cell in f64) and one direction read
+/// at its precision and the masks (2 x 19 x 8 + 3 bytes a cell in f64) and one direction read
 /// from a checkpoint at its precision (8 in f64, 4 in f32): checkpoints pass one direction at a
 /// time, without a copy of the lattice. The fields are counted only for a scene that reads them
 /// (48 bytes a cell on the GPU's host, 64 on the CPU): the guard and the diagnostics need none.
@@ -136,7 +136,7 @@ fn a_gpu_run_is_planned_with_the_host_memory_it_needs() {
     let cells = gpu.layout.grid.cells() as u64;
     assert_eq!(gpu.memory.fluid, cells * 6);
     assert_eq!(gpu.memory.checkpoint, cells * 16);
-    assert_eq!(cpu.memory.fluid, cells * (2 * 19 * 8 + 1));
+    assert_eq!(cpu.memory.fluid, cells * (2 * 19 * 8 + 3));
     let snapshots = "\n[output]\nfields_every = 10\n";
     for (backend, fields) in [("gpu", 48), ("cpu", 64)] {
         let without = plan(&format!("{GOOD}\n[run]\nbackend = \"{backend}\"\n")).expect("valid");
@@ -159,7 +159,7 @@ fn a_gpu_run_is_planned_with_the_host_memory_it_needs() {
         )
     ))
     .expect("valid");
-    assert_eq!(cpu32.memory.fluid, cells * (2 * 19 * 4 + 1));
+    assert_eq!(cpu32.memory.fluid, cells * (2 * 19 * 4 + 3));
     assert_eq!(cpu32.memory.checkpoint, cells * 4);
     assert_eq!(gpu.memory.links, cpu.memory.links);
     // Switching backends on the command line re-estimates the fluid's share alone.

@@ -1,5 +1,5 @@
-//! A warm coupled step on the CPU allocates nothing: the solid stage, the coupling and the fluid
-//! keep their scratch between steps. Counted exactly, by a global allocator that counts the
+//! A warm coupled step on the CPU allocates nothing but the task of its overlapped
+//! stream-collide: the solid stage, the coupling and the fluid keep their scratch between steps. Counted exactly, by a global allocator that counts the
 //! allocations made while a flag is up; the steps run inside a thread pool, as `ciliasim run`
 //! runs them, so that the parallel loops hand out their work through the workers' own queues.
 
@@ -69,8 +69,9 @@ backend = "cpu"
 every = 0
 "#;
 
-#[test]
-fn a_warm_coupled_step_allocates_nothing() {
+/// The allocations of 50 warm coupled steps of [`SCENE`], with the CPU backend's overlap of the
+/// stream-collide on or off.
+fn warm_step_allocations(overlap: bool) -> u64 {
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(2)
         .build()
@@ -80,22 +81,40 @@ fn a_warm_coupled_step_allocates_nothing() {
         let plan = Plan::from_scene(&src).expect("the scene is valid");
         let fluid = open_backend(&plan, BackendChoice::Cpu).expect("CPU backend");
         let mut sim = Simulation::new(plan, fluid).expect("the bodies build");
+        sim.fluid_mut().set_overlap(overlap);
         // Warm-up: the scratch lists grow to the lengths of this motion.
         for _ in 0..200 {
             sim.step().expect("the scene is stable");
         }
+        let before = ALLOCATIONS.load(Ordering::SeqCst);
         COUNTING.store(true, Ordering::SeqCst);
         for _ in 0..50 {
             sim.step().expect("the scene is stable");
         }
+        // The last step's stream-collide ends inside the count.
+        sim.fluid_mut().finish().expect("the last step ends");
         COUNTING.store(false, Ordering::SeqCst);
-    });
-    let n = ALLOCATIONS.load(Ordering::SeqCst);
-    assert_eq!(n, 0, "{n} allocations in 50 warm steps");
+        ALLOCATIONS.load(Ordering::SeqCst) - before
+    })
+}
+
+/// Without the overlap a warm step allocates nothing; with it (the default), exactly one thing a
+/// step: the box rayon puts the stream-collide's task in. Its channel and everything it reads
+/// are kept from step to step.
+#[test]
+fn a_warm_coupled_step_allocates_nothing_but_its_overlapped_task() {
+    let n = warm_step_allocations(false);
+    assert_eq!(n, 0, "{n} allocations in 50 warm steps without the overlap");
+    let n = warm_step_allocations(true);
+    assert_eq!(
+        n, 50,
+        "{n} allocations in 50 warm overlapped steps, one a step expected"
+    );
     // The counter sees an allocation where there is one.
+    let before = ALLOCATIONS.load(Ordering::SeqCst);
     COUNTING.store(true, Ordering::SeqCst);
     let v = std::hint::black_box(vec![0u8; 64]);
     COUNTING.store(false, Ordering::SeqCst);
     drop(v);
-    assert_eq!(ALLOCATIONS.load(Ordering::SeqCst), 1);
+    assert_eq!(ALLOCATIONS.load(Ordering::SeqCst) - before, 1);
 }

@@ -390,8 +390,24 @@ pub trait FluidSolver {
     ) -> Result<(), FluidError>;
     /// Sets the body force density (Guo scheme) applied uniformly from the next step on.
     fn set_body_force(&mut self, force: [f64; 3]);
-    /// Advances one LB step: bounce-back links, then stream and collide.
+    /// Advances one LB step: bounce-back links, then stream and collide. With the overlap on
+    /// ([`FluidSolver::set_overlap`]) it may return once the links are done, their forces ready
+    /// for [`FluidSolver::moving_exchange`] and [`FluidSolver::link_forces`], while the
+    /// stream-collide goes on; every other call waits for it.
     fn step(&mut self) -> Result<(), FluidError>;
+    /// Waits until the steps handed over are done (for timing them; every read waits anyway).
+    fn finish(&mut self) -> Result<(), FluidError> {
+        Ok(())
+    }
+    /// Lets a step's stream-collide run on while the host spreads its forces, advances the
+    /// bodies and finds the next links (on by default where the backend can), or not. The same
+    /// operations run on the same values either way, so the results are the same to the bit
+    /// (tests/coupled_overlap.rs, tests/gpu_coupled_parity.rs).
+    fn set_overlap(&mut self, _overlap: bool) {}
+    /// Whether steps overlap as [`FluidSolver::set_overlap`] says.
+    fn overlaps(&self) -> bool {
+        false
+    }
     /// Turns thermal fluctuations on (checked against the operator and the rest density) or off,
     /// from the next step on, which is step `next_step` of the run (0 for a run starting now, the
     /// checkpoint's step for a resumed one): it keys the draws.

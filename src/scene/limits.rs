@@ -48,8 +48,10 @@ pub const MAX_BODY_NODES: u64 = 1 << 24;
 /// thesis's bodies are at 1.33 and 1.4.
 pub const MIN_BODY_SPACING: f64 = 0.5;
 
-/// Bytes a run holds per lattice cell besides the two population lattices: the solid flag.
-const MASK_BYTES_PER_CELL: u64 = 1;
+/// Bytes a run holds per lattice cell besides the two population lattices: the solid flags of
+/// the CPU backend, fixed, now and ahead (the copy that takes the next step's node changes while
+/// a stream-collide still reads the mask).
+const MASK_BYTES_PER_CELL: u64 = 3;
 
 /// Bytes per lattice cell of a run that reads the fields (snapshots, planes, tracers): the f64
 /// density and velocity read back, and their reordered copy for a snapshot. The stability guard

@@ -60,6 +60,8 @@ use aligned::AlignedBuf;
 use in_place::{Aligned, Slots, Swapped};
 use rayon::prelude::*;
 use std::ops::ControlFlow;
+use std::sync::Arc;
+use std::sync::mpsc;
 
 /// The floating-point types the CPU backend runs in.
 pub trait Real:
@@ -175,8 +177,13 @@ impl Real for f64 {
 /// The CPU reference backend.
 pub struct CpuFluid<T: Real> {
     grid: Grid,
-    /// Solid now: the fixed solids and the cells moving bodies cover.
-    solid: Vec<bool>,
+    /// Solid now: the fixed solids and the cells moving bodies cover. Shared with the
+    /// stream-collide in flight, if any; changed only when none is.
+    solid: Arc<Vec<bool>>,
+    /// A copy of `solid` that takes the next step's node changes first, so that the node
+    /// changes and moving links handed over are checked against it while a stream-collide in
+    /// flight still reads `solid`; equal to `solid` between calls.
+    solid_ahead: Vec<bool>,
     /// The fixed solids alone, as set up.
     fixed_solid: Vec<bool>,
     relaxation: Relaxation,
@@ -210,6 +217,104 @@ pub struct CpuFluid<T: Real> {
     fluctuations: Option<(Fluctuations, NoiseModes)>,
     /// The index of the next step in the run, which keys its thermal draws.
     noise_step: u64,
+    /// Whether `step` leaves its stream-collide running on the thread pool (see
+    /// [`FluidSolver::set_overlap`]).
+    overlap: bool,
+    /// Whether a stream-collide is in flight: it holds `current` and `next` (left empty here)
+    /// and hands them back through `done` when it ends.
+    in_flight: bool,
+    /// Where the stream-collide in flight hands the lattices back (or its panic), kept from step
+    /// to step so that a step allocates only the task itself.
+    done: (
+        mpsc::SyncSender<StreamCollided<T>>,
+        mpsc::Receiver<StreamCollided<T>>,
+    ),
+}
+
+/// What a stream-collide task hands back: the lattices, or the panic that ended it.
+type StreamCollided<T> = std::thread::Result<Lattices<T>>;
+
+/// The two lattices of a [`CpuFluid`], as a stream-collide in flight takes them and gives them
+/// back (`current` the one it wrote).
+struct Lattices<T: Real> {
+    current: AlignedBuf<T>,
+    next: AlignedBuf<T>,
+}
+
+/// Everything one stream-collide reads, owned, so that it can run on the thread pool while the
+/// host goes on with its other work.
+struct StreamCollide<T: Real> {
+    grid: Grid,
+    solid: Arc<Vec<bool>>,
+    lattices: Lattices<T>,
+    streaming: Streaming,
+    swapped: bool,
+    relaxation: Relaxation,
+    rho0: T,
+    force: [T; 3],
+    noise: Option<stream_collide::StepNoise>,
+}
+
+impl<T: Real> StreamCollide<T> {
+    /// Streams and collides into the lattices' `current`, which then holds the new state.
+    fn run(self) -> Lattices<T> {
+        let Lattices {
+            mut current,
+            mut next,
+        } = self.lattices;
+        match self.streaming {
+            Streaming::TwoLattices => {
+                stream_collide::stream_collide_with_noise(
+                    &self.grid,
+                    &self.solid,
+                    &current,
+                    &mut next,
+                    &self.relaxation,
+                    self.rho0,
+                    self.force,
+                    self.noise.as_ref(),
+                );
+                std::mem::swap(&mut current, &mut next);
+            }
+            Streaming::InPlace => {
+                in_place::stream_collide_in_place(
+                    &self.grid,
+                    &self.solid,
+                    &mut current,
+                    self.swapped,
+                    &self.relaxation,
+                    self.rho0,
+                    self.force,
+                    self.noise.as_ref(),
+                );
+            }
+        }
+        Lattices { current, next }
+    }
+}
+
+/// Waits for what `done` brings, running other tasks of the thread pool meanwhile when this
+/// thread is one of its workers (the stream-collide's own rows among them), so that the wait
+/// keeps its core busy; outside the pool it blocks.
+fn wait_helping<R>(done: &mpsc::Receiver<R>) -> R {
+    loop {
+        match done.try_recv() {
+            Ok(r) => return r,
+            Err(mpsc::TryRecvError::Disconnected) => {
+                unreachable!("a stream-collide task sends its lattices before it ends")
+            }
+            Err(mpsc::TryRecvError::Empty) => {}
+        }
+        match rayon::yield_now() {
+            Some(rayon::Yield::Executed) => {}
+            Some(rayon::Yield::Idle) => std::thread::yield_now(),
+            None => {
+                return done
+                    .recv()
+                    .expect("a stream-collide task sends its lattices before it ends");
+            }
+        }
+    }
 }
 
 impl<T: Real> CpuFluid<T> {
@@ -238,7 +343,8 @@ impl<T: Real> CpuFluid<T> {
         Ok(Self {
             grid: setup.grid,
             fixed_solid: setup.solid.clone(),
-            solid: setup.solid,
+            solid_ahead: setup.solid.clone(),
+            solid: Arc::new(setup.solid),
             relaxation: setup.relaxation,
             rho0: setup.rho0,
             body_force: setup.body_force,
@@ -260,7 +366,25 @@ impl<T: Real> CpuFluid<T> {
             scratch: Vec::new(),
             fluctuations: None,
             noise_step: 0,
+            overlap: true,
+            in_flight: false,
+            done: mpsc::sync_channel(1),
         })
+    }
+
+    /// Waits for the stream-collide in flight, if any, and takes its lattices back; a panic in
+    /// it goes on here.
+    fn settle(&mut self) {
+        if !std::mem::take(&mut self.in_flight) {
+            return;
+        }
+        match wait_helping(&self.done.1) {
+            Ok(l) => {
+                self.current = l.current;
+                self.next = l.next;
+            }
+            Err(panic) => std::panic::resume_unwind(panic),
+        }
     }
 
     /// The fixed and the moving links on `current`, whose populations `slots` finds.
@@ -362,6 +486,7 @@ impl<T: Real> CpuFluid<T> {
     /// Brings a swapped lattice back to aligned, where the host's reads and writes expect
     /// population i of cell c at i * stride + c (one pass, at read-backs and uploads only).
     fn align(&mut self) {
+        self.settle();
         if self.swapped {
             in_place::align(&self.grid, &mut self.current);
             self.swapped = false;
@@ -374,6 +499,7 @@ impl<T: Real> CpuFluid<T> {
         density: impl Fn(usize) -> f64,
         velocity: impl Fn(usize) -> [f64; 3],
     ) {
+        self.settle();
         self.align();
         let n = self.grid.cells();
         let stride = self.stride();
@@ -391,7 +517,8 @@ impl<T: Real> CpuFluid<T> {
     }
 
     /// Total mass of the fluid cells, sum over cells of rho_0 + sum_i g_i, accumulated in f64.
-    pub fn mass(&self) -> f64 {
+    pub fn mass(&mut self) -> f64 {
+        self.settle();
         let fluid = self.solid.iter().filter(|s| !**s).count() as f64;
         let dev = if self.swapped {
             self.deviation_sum(&self.swapped_slots())
@@ -430,6 +557,7 @@ impl<T: Real> FluidSolver for CpuFluid<T> {
     }
 
     fn set_links(&mut self, links: &[Link]) -> Result<(), FluidError> {
+        self.settle();
         self.links = bounce_back_links::FixedLinks::new(check_fixed_links(
             &self.grid,
             &self.fixed_solid,
@@ -444,26 +572,39 @@ impl<T: Real> FluidSolver for CpuFluid<T> {
         changes: &[NodeChange],
         links: Option<&[Link]>,
     ) -> Result<(), FluidError> {
+        // Checked against the mask ahead while a stream-collide in flight may still read the
+        // mask itself (the links' check was 13 ms of the 16 x 16 array's step); the populations
+        // and the mask are changed once it is done.
         validate_node_changes(
             &self.grid,
-            &self.solid,
+            &self.solid_ahead,
             &self.fixed_solid,
             changes,
             &mut self.scratch,
         )?;
+        apply_node_changes(&mut self.solid_ahead, changes);
+        let checked = match links {
+            Some(links) => self
+                .checker
+                .check(&self.grid, &self.solid_ahead, links, &mut self.moving)
+                .map(|()| Some(links.len())),
+            None => Ok(None),
+        };
+        self.settle();
         // Applied now rather than at the start of the step: the populations are the same
-        // post-collision state either way, and the links must be checked against the new mask.
+        // post-collision state either way. Applied even when the links fail their check, as
+        // they were before the check was moved ahead.
         if self.swapped {
             self.update_nodes(changes, &self.swapped_slots());
         } else {
             self.update_nodes(changes, &self.aligned());
         }
-        apply_node_changes(&mut self.solid, changes);
+        let solid =
+            Arc::get_mut(&mut self.solid).expect("no stream-collide holds the mask once settled");
+        apply_node_changes(solid, changes);
         self.changes_pending = true;
-        if let Some(links) = links {
-            self.checker
-                .check(&self.grid, &self.solid, links, &mut self.moving)?;
-            self.moving_forces.resize(links.len(), [0.0; 4]);
+        if let Some(n) = checked? {
+            self.moving_forces.resize(n, [0.0; 4]);
         }
         Ok(())
     }
@@ -492,6 +633,7 @@ impl<T: Real> FluidSolver for CpuFluid<T> {
     }
 
     fn step(&mut self) -> Result<(), FluidError> {
+        self.settle();
         if !std::mem::take(&mut self.changes_pending) {
             self.node_exchange.clear();
         }
@@ -507,36 +649,55 @@ impl<T: Real> FluidSolver for CpuFluid<T> {
                 modes,
                 key: step_key(f.seed, self.noise_step),
             });
-        match self.streaming {
-            Streaming::TwoLattices => {
-                stream_collide::stream_collide_with_noise(
-                    &self.grid,
-                    &self.solid,
-                    &self.current,
-                    &mut self.next,
-                    &self.relaxation,
-                    T::of(self.rho0),
-                    self.body_force.map(T::of),
-                    noise.as_ref(),
-                );
-                std::mem::swap(&mut self.current, &mut self.next);
-            }
-            Streaming::InPlace => {
-                in_place::stream_collide_in_place(
-                    &self.grid,
-                    &self.solid,
-                    &mut self.current,
-                    self.swapped,
-                    &self.relaxation,
-                    T::of(self.rho0),
-                    self.body_force.map(T::of),
-                    noise.as_ref(),
-                );
-                self.swapped = !self.swapped;
-            }
+        let job = StreamCollide {
+            grid: self.grid,
+            solid: Arc::clone(&self.solid),
+            lattices: Lattices {
+                current: std::mem::replace(&mut self.current, AlignedBuf::zeroed(0)),
+                next: std::mem::replace(&mut self.next, AlignedBuf::zeroed(0)),
+            },
+            streaming: self.streaming,
+            swapped: self.swapped,
+            relaxation: self.relaxation,
+            rho0: T::of(self.rho0),
+            force: self.body_force.map(T::of),
+            noise,
+        };
+        if self.overlap {
+            let send = self.done.0.clone();
+            // The one allocation of a warm step: rayon's box for the task
+            // (tests/step_allocations.rs).
+            rayon::spawn(move || {
+                let lattices = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| job.run()));
+                // The channel holds one message, and a step waits for the last one before it
+                // sends another, so this does not block; the fluid holds the receiver until it
+                // has waited.
+                let _ = send.send(lattices);
+            });
+            self.in_flight = true;
+        } else {
+            let l = job.run();
+            self.current = l.current;
+            self.next = l.next;
+        }
+        if self.streaming == Streaming::InPlace {
+            self.swapped = !self.swapped;
         }
         self.noise_step += 1;
         Ok(())
+    }
+
+    fn finish(&mut self) -> Result<(), FluidError> {
+        self.settle();
+        Ok(())
+    }
+
+    fn set_overlap(&mut self, overlap: bool) {
+        self.overlap = overlap;
+    }
+
+    fn overlaps(&self) -> bool {
+        self.overlap
     }
 
     fn set_uniform_flow(&mut self, u: [f64; 3]) -> Result<(), FluidError> {
@@ -550,6 +711,7 @@ impl<T: Real> FluidSolver for CpuFluid<T> {
         fluctuations: Option<Fluctuations>,
         next_step: u64,
     ) -> Result<(), FluidError> {
+        self.settle();
         self.fluctuations = match fluctuations {
             None => None,
             Some(f) => {
@@ -645,6 +807,16 @@ impl<T: Real> FluidSolver for CpuFluid<T> {
             }
         }
         Ok(())
+    }
+}
+
+impl<T: Real> Drop for CpuFluid<T> {
+    fn drop(&mut self) {
+        // A stream-collide in flight holds the lattices: wait for it, so that their memory goes
+        // with the fluid (a panic in it is not raised again while dropping).
+        if std::mem::take(&mut self.in_flight) {
+            let _ = wait_helping(&self.done.1);
+        }
     }
 }
 

@@ -11,6 +11,18 @@ use crate::fluid::{
 use std::ops::ControlFlow;
 
 impl FluidSolver for GpuFluid {
+    fn finish(&mut self) -> Result<(), FluidError> {
+        GpuFluid::finish(self)
+    }
+
+    fn set_overlap(&mut self, overlap: bool) {
+        GpuFluid::set_overlap(self, overlap);
+    }
+
+    fn overlaps(&self) -> bool {
+        self.overlap()
+    }
+
     fn host_waits(&self) -> crate::fluid::HostWaits {
         self.gpu.waits.read()
     }

@@ -1,0 +1,107 @@
+//! On the CPU backend a coupled step leaves its stream-collide running on the thread pool while
+//! the host reads the links' forces back, spreads them, advances the bodies and finds the next
+//! links, and waits for it only where the lattice is next touched (the node changes of the next
+//! step). The same operations run on the same values either way, so the overlapped run must give
+//! the run without overlap to the bit, with one lattice or two.
+
+use ciliasim::fluid::gpu::Streaming;
+use ciliasim::scene::plan::BackendChoice;
+use ciliasim::scene::{Plan, SceneSource};
+use ciliasim::sim::{Simulation, open_backend};
+
+/// configs/cilium_particle.toml, shortened to 300 steps (0.6 of a beat at Sp = 3): enough for
+/// node changes on both bodies.
+const SCENE: &str = r#"
+[domain]
+size = [24, 28, 24]
+periodic = ["x", "z"]
+[fluid]
+precision = "f32"
+[cilia]
+pattern = { count = [1, 1], spacing = 24.0, origin = [8.0, 0.0, 12.0] }
+length = 16.0
+width = 4.0
+[actuation]
+sperm_number = 3.0
+amplitude = 1.0
+[[particle]]
+center = [17.0, 12.0, 12.0]
+radius = 4.0
+[run]
+steps = 300
+[output]
+every = 0
+"#;
+
+/// What the two runs are compared on.
+#[derive(Debug, PartialEq)]
+struct Outcome {
+    tip: Vec<f64>,
+    center: [f64; 3],
+    velocity: [f64; 3],
+    populations: Vec<f64>,
+    link_forces: Vec<[f64; 3]>,
+    node_changes: usize,
+}
+
+fn run(streaming: Streaming, overlap: bool) -> Outcome {
+    let mut plan = Plan::from_scene(&SceneSource::parse(SCENE, "overlap.toml").expect("parses"))
+        .expect("valid");
+    plan.streaming = streaming;
+    let fluid = open_backend(&plan, BackendChoice::Cpu).expect("the CPU backend opens");
+    let mut sim = Simulation::new(plan.clone(), fluid).expect("builds");
+    assert!(
+        sim.fluid().overlaps(),
+        "the CPU backend overlaps its steps by default"
+    );
+    sim.fluid_mut().set_overlap(overlap);
+    assert_eq!(sim.fluid().overlaps(), overlap);
+    let mut node_changes = 0;
+    for step in 0..plan.steps {
+        sim.step().expect("stable");
+        let s = sim.coupling_stats().expect("coupled");
+        node_changes += s.covered_now + s.uncovered_now;
+        if step % 50 == 0 {
+            // A read in the middle of the run waits for the stream-collide in flight.
+            sim.guard().expect("the run stays stable");
+        }
+    }
+    let mut link_forces = Vec::new();
+    sim.fluid_mut()
+        .link_forces(&mut link_forces)
+        .expect("the fixed links' forces");
+    let solids = sim.solids().expect("bodies");
+    let tip = solids.tip_positions();
+    let states = solids.particle_states();
+    let particle = &states[0];
+    Outcome {
+        tip,
+        center: particle.center.to_array(),
+        velocity: particle.velocity.to_array(),
+        populations: sim.fluid_mut().populations().expect("populations"),
+        link_forces,
+        node_changes,
+    }
+}
+
+#[test]
+fn the_overlapped_cpu_step_gives_the_step_without_overlap_bit_for_bit() {
+    for streaming in [Streaming::TwoLattices, Streaming::InPlace] {
+        let overlapped = run(streaming, true);
+        let serial = run(streaming, false);
+        assert!(
+            overlapped.node_changes > 0,
+            "{streaming:?}: the beat and the particle should cover and uncover cells"
+        );
+        // Not a tolerance: the same f32 operations on the same values in the same order.
+        assert!(
+            overlapped == serial,
+            "{streaming:?}: the overlapped run differs (tip {:?} against {:?}, particle at {:?} \
+             against {:?})",
+            overlapped.tip,
+            serial.tip,
+            overlapped.center,
+            serial.center
+        );
+    }
+}
