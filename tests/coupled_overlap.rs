@@ -9,29 +9,11 @@ use ciliasim::scene::plan::BackendChoice;
 use ciliasim::scene::{Plan, SceneSource};
 use ciliasim::sim::{Simulation, open_backend};
 
-/// configs/cilium_particle.toml, shortened to 300 steps (0.6 of a beat at Sp = 3): enough for
-/// node changes on both bodies.
-const SCENE: &str = r#"
-[domain]
-size = [24, 28, 24]
-periodic = ["x", "z"]
-[fluid]
-precision = "f32"
-[cilia]
-pattern = { count = [1, 1], spacing = 24.0, origin = [8.0, 0.0, 12.0] }
-length = 16.0
-width = 4.0
-[actuation]
-sperm_number = 3.0
-amplitude = 1.0
-[[particle]]
-center = [17.0, 12.0, 12.0]
-radius = 4.0
-[run]
-steps = 300
-[output]
-every = 0
-"#;
+mod in_place_support;
+
+/// Steps of the cilium and particle scene (0.6 of a beat at Sp = 3): enough for node changes on
+/// both bodies.
+const STEPS: u64 = 300;
 
 /// What the two runs are compared on.
 #[derive(Debug, PartialEq)]
@@ -45,9 +27,10 @@ struct Outcome {
 }
 
 fn run(streaming: Streaming, overlap: bool) -> Outcome {
-    let mut plan = Plan::from_scene(&SceneSource::parse(SCENE, "overlap.toml").expect("parses"))
-        .expect("valid");
+    let source = SceneSource::parse(in_place_support::COUPLED, "overlap.toml").expect("parses");
+    let mut plan = Plan::from_scene(&source).expect("valid");
     plan.streaming = streaming;
+    plan.steps = STEPS;
     let fluid = open_backend(&plan, BackendChoice::Cpu).expect("the CPU backend opens");
     let mut sim = Simulation::new(plan.clone(), fluid).expect("builds");
     assert!(

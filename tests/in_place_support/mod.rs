@@ -1,6 +1,6 @@
 //! Shared by the in-place tests (tests/gpu_in_place.rs, tests/fluid_in_place.rs): scenes, what a
 //! run leaves to compare, and the comparison of a run in place with the two-lattice run, which
-//! must agree to the bit.
+//! must agree to the bit. tests/coupled_overlap.rs runs its coupled scene as well.
 #![allow(
     dead_code,
     reason = "each test binary uses its own subset of the helpers"
