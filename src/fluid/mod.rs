@@ -227,7 +227,8 @@ pub type NodeExchange = [f32; 4];
 pub type LinkForce = [f32; 4];
 
 /// How often the host has waited for a device since the backend was opened, by cause. The CPU
-/// backend never waits: all zero.
+/// backend has no device: all zero (its steps' stream-collide runs on the host's own threads, and
+/// a wait for it helps with it).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct HostWaits {
     /// Waits for all submitted work: field, guard and population read-backs, `finish`.
