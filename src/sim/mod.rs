@@ -39,9 +39,12 @@ pub struct StageTimes {
     pub steps: u64,
     /// Link finding and node changes on the host.
     pub coupling: Duration,
-    /// Handing the moving boundary to the backend (validation, staging for the GPU).
+    /// Handing the moving boundary to the backend (validation, staging for the GPU; on the CPU
+    /// with the overlap, also the wait for the last step's stream-collide, which the node
+    /// changes must follow).
     pub upload: Duration,
-    /// The fluid step (on the GPU: recording and queueing it).
+    /// The fluid step (on the GPU: recording and queueing it; on the CPU with the overlap: the
+    /// links and the start of the stream-collide, whose rest runs beside the next stages).
     pub fluid: Duration,
     /// Reading the moving forces back (on the GPU: the wait for the step to finish).
     pub readback: Duration,
