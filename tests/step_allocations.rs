@@ -1,7 +1,8 @@
 //! A warm coupled step on the CPU allocates nothing but the task of its overlapped
-//! stream-collide: the solid stage, the coupling and the fluid keep their scratch between steps. Counted exactly, by a global allocator that counts the
-//! allocations made while a flag is up; the steps run inside a thread pool, as `ciliasim run`
-//! runs them, so that the parallel loops hand out their work through the workers' own queues.
+//! stream-collide: the solid stage, the coupling and the fluid keep their scratch between steps.
+//! Counted exactly, by a global allocator that counts the allocations made while a flag is up;
+//! the steps run inside a thread pool, as `ciliasim run` runs them, so that the parallel loops
+//! hand out their work through the workers' own queues.
 
 use ciliasim::scene::plan::BackendChoice;
 use ciliasim::scene::{Plan, SceneSource};

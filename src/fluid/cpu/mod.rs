@@ -379,12 +379,15 @@ impl<T: Real> CpuFluid<T> {
             return;
         }
         match wait_helping(&self.done.1) {
-            Ok(l) => {
-                self.current = l.current;
-                self.next = l.next;
-            }
+            Ok(lattices) => self.take_back(lattices),
             Err(panic) => std::panic::resume_unwind(panic),
         }
+    }
+
+    /// Holds the lattices a stream-collide gives back, `current` the one it wrote.
+    fn take_back(&mut self, lattices: Lattices<T>) {
+        self.current = lattices.current;
+        self.next = lattices.next;
     }
 
     /// The fixed and the moving links on `current`, whose populations `slots` finds.
@@ -499,7 +502,6 @@ impl<T: Real> CpuFluid<T> {
         density: impl Fn(usize) -> f64,
         velocity: impl Fn(usize) -> [f64; 3],
     ) {
-        self.settle();
         self.align();
         let n = self.grid.cells();
         let stride = self.stride();
@@ -676,9 +678,7 @@ impl<T: Real> FluidSolver for CpuFluid<T> {
             });
             self.in_flight = true;
         } else {
-            let l = job.run();
-            self.current = l.current;
-            self.next = l.next;
+            self.take_back(job.run());
         }
         if self.streaming == Streaming::InPlace {
             self.swapped = !self.swapped;

@@ -549,9 +549,9 @@ fn stream_collide_row<T: Real, K: ChunkCollision<T>, const L: usize>(
 /// # Safety
 /// `src` holds `Q * stride` values and `src_row` the starts of the chunk's source rows as
 /// `stream_collide_row` computes them (rows of `nx` values); `out` points to a lattice of
-/// `Q * stride` values whose cells `cell0 .. cell0 + L` no other thread touches meanwhile; `x0 + L <= nx`,
-/// `ends` is `(x0 == 0, x0 + L == nx)`, and `keep`, when given, has `L` flags; with `streaming`,
-/// the lattice meets the alignment that `streaming_stores` checked.
+/// `Q * stride` values whose cells `cell0 .. cell0 + L` no other thread touches meanwhile;
+/// `x0 + L <= nx`, `ends` is `(x0 == 0, x0 + L == nx)`, and `keep`, when given, has `L` flags;
+/// with `streaming`, the lattice meets the alignment that `streaming_stores` checked.
 #[expect(
     clippy::too_many_arguments,
     reason = "the chunk, its lattices and where it lies; one call site, inlined"
@@ -801,8 +801,8 @@ fn prefetch_lines<T, const L: usize>(s: *const T, d: Option<*const T>) {
 ///
 /// # Safety
 /// `out` must point to a lattice of `Q * stride` values, `cell0 + mask.len() <= stride`, and no
-/// other thread may touch those cells meanwhile. With `streaming`, `L` values of `T` must be 64 bytes and every
-/// `out + i * stride + cell0` must lie on a 64-byte boundary.
+/// other thread may touch those cells meanwhile. With `streaming`, `L` values of `T` must be 64
+/// bytes and every `out + i * stride + cell0` must lie on a 64-byte boundary.
 #[inline(always)]
 unsafe fn store<T: Real, const L: usize>(
     g: &Chunk<T, L>,
