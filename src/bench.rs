@@ -694,7 +694,7 @@ every = 0
         let row = measure_scene(plan, BenchBackend::CpuF64, 5, 1, 0.01).expect("runs");
         let st = &row.stages;
         assert_eq!(st.steps, 5);
-        let staged = st.coupling + st.upload + st.fluid + st.readback + st.spreading + st.solids;
+        let staged = st.total();
         assert!(
             staged.as_secs_f64() * 1e3 <= row.ms_per_step * 5.0 * 1.01,
             "the stages ({staged:?}) cannot take longer than the steps: {row}"

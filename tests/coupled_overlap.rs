@@ -2,12 +2,14 @@
 //! the host reads the links' forces back, spreads them, advances the bodies and finds the next
 //! links, and waits for it only where the lattice is next touched (the node changes of the next
 //! step). The same operations run on the same values either way, so the overlapped run must give
-//! the run without overlap to the bit, with one lattice or two.
+//! the run without overlap to the bit, with one lattice or two. Each stream-collide left running
+//! is waited for once, and the waits are counted and timed where the stage split shows them.
 
+use ciliasim::fluid::HostWaits;
 use ciliasim::fluid::gpu::Streaming;
 use ciliasim::scene::plan::BackendChoice;
 use ciliasim::scene::{Plan, SceneSource};
-use ciliasim::sim::{Simulation, open_backend};
+use ciliasim::sim::{Simulation, StageTimes, open_backend};
 
 mod in_place_support;
 
@@ -26,7 +28,9 @@ struct Outcome {
     node_changes: usize,
 }
 
-fn run(streaming: Streaming, overlap: bool) -> Outcome {
+/// The run's outcome, and its waits for the stream-collide with the stage split after its last
+/// step (before the reads at the end wait for that step's).
+fn run(streaming: Streaming, overlap: bool) -> (Outcome, HostWaits, StageTimes) {
     let source = SceneSource::parse(in_place_support::COUPLED, "overlap.toml").expect("parses");
     let mut plan = Plan::from_scene(&source).expect("valid");
     plan.streaming = streaming;
@@ -49,6 +53,7 @@ fn run(streaming: Streaming, overlap: bool) -> Outcome {
             sim.guard().expect("the run stays stable");
         }
     }
+    let (waits, times) = (sim.fluid().host_waits(), sim.stage_times());
     let mut link_forces = Vec::new();
     sim.fluid_mut()
         .link_forces(&mut link_forces)
@@ -57,21 +62,47 @@ fn run(streaming: Streaming, overlap: bool) -> Outcome {
     let tip = solids.tip_positions();
     let states = solids.particle_states();
     let particle = &states[0];
-    Outcome {
+    let outcome = Outcome {
         tip,
         center: particle.center.to_array(),
         velocity: particle.velocity.to_array(),
         populations: sim.fluid_mut().populations().expect("populations"),
         link_forces,
         node_changes,
-    }
+    };
+    (outcome, waits, times)
 }
 
 #[test]
 fn the_overlapped_cpu_step_gives_the_step_without_overlap_bit_for_bit() {
     for streaming in [Streaming::TwoLattices, Streaming::InPlace] {
-        let overlapped = run(streaming, true);
-        let serial = run(streaming, false);
+        let (overlapped, waits, times) = run(streaming, true);
+        let (serial, serial_waits, serial_times) = run(streaming, false);
+        // Every step's stream-collide but the last was waited for exactly once: by the next
+        // step's node changes, or by the guard's read after the steps it follows.
+        assert_eq!(waits.drains, STEPS - 1, "{streaming:?}: {waits:?}");
+        assert_eq!(
+            (waits.exchanges, waits.throttles),
+            (0, 0),
+            "{streaming:?}: the CPU has no device to read from or queue on: {waits:?}"
+        );
+        // The split holds the waits inside steps; the guard's are outside them.
+        assert!(
+            times.wait > std::time::Duration::ZERO && times.wait <= waits.waited,
+            "{streaming:?}: the split's waits {:?}, all waits {:?}",
+            times.wait,
+            waits.waited
+        );
+        assert_eq!(
+            serial_waits,
+            HostWaits::default(),
+            "{streaming:?}: without overlap nothing is left in flight to wait for"
+        );
+        assert_eq!(
+            serial_times.wait,
+            std::time::Duration::ZERO,
+            "{streaming:?}"
+        );
         assert!(
             overlapped.node_changes > 0,
             "{streaming:?}: the beat and the particle should cover and uncover cells"

@@ -352,6 +352,11 @@ fn a_fluid_only_gpu_scene_never_drains_the_device_between_records() {
         after.drains > during.drains,
         "the guard's read-back waits: {after:?}"
     );
+    // A wait of the host on the device lasts longer than nothing, and it is timed.
+    assert!(
+        after.waited > during.waited,
+        "the guard's wait is timed: {after:?}"
+    );
 }
 
 /// A fluid-only scene on the CPU backend that records nothing reads nothing back between its

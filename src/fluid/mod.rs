@@ -226,18 +226,22 @@ pub type NodeExchange = [f32; 4];
 /// in lattice units (x, y, z, unused). Keep in sync with `LinkForce` in shaders/common.wgsl.
 pub type LinkForce = [f32; 4];
 
-/// How often the host has waited for a device since the backend was opened, by cause. The CPU
-/// backend has no device: all zero (its steps' stream-collide runs on the host's own threads, and
-/// a wait for it helps with it).
+/// How often, and how long, the host has waited for the backend's work in flight since the
+/// backend was opened, by cause. The CPU backend's one piece of work in flight is a step's
+/// stream-collide (with the overlap on): each wait for it is a drain, and while it waits the
+/// thread runs the task's rows with the others.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct HostWaits {
-    /// Waits for all submitted work: field, guard and population read-backs, `finish`.
+    /// Waits for all submitted work: field, guard and population read-backs, `finish`, and on
+    /// the CPU every wait for the stream-collide in flight (the next step's node changes too).
     pub drains: u64,
     /// Waits for one coupled step's read-back of the moving-boundary forces (one per coupled step).
     pub exchanges: u64,
     /// Waits that bound the queue: a step that would leave more than a few steps in flight waits
     /// for the oldest of them, never for the queue to empty.
     pub throttles: u64,
+    /// The wall-clock time spent in all of them.
+    pub waited: std::time::Duration,
 }
 
 /// What the stability guard and the diagnostics need of the fluid, reduced over its fluid cells.
@@ -495,7 +499,8 @@ pub trait FluidSolver {
     fn gpu_mut(&mut self) -> Option<&mut gpu::GpuFluid> {
         None
     }
-    /// How often the host has waited for the device so far (zero for a backend on the host).
+    /// How often, and how long, the host has waited for the backend's work in flight so far
+    /// (zero for a backend that leaves none in flight).
     fn host_waits(&self) -> HostWaits {
         HostWaits::default()
     }

@@ -33,23 +33,29 @@ use crate::scene::plan::{BackendChoice, Precision};
 use std::ops::ControlFlow;
 use std::time::{Duration, Instant};
 
-/// Wall-clock time spent in each stage of the step since the run started, for reports.
+/// Wall-clock time spent in each stage of the step since the run started, for reports. The
+/// host's waits for the fluid backend's work in flight ([`FluidSolver::host_waits`]) are taken
+/// out of the stage they fall in and counted in `wait`, so that each stage holds its own work.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct StageTimes {
     pub steps: u64,
     /// Link finding and node changes on the host.
     pub coupling: Duration,
-    /// Handing the moving boundary to the backend (validation, staging for the GPU; on the CPU
-    /// with the overlap, also the wait for the last step's stream-collide, which the node
-    /// changes must follow).
+    /// Handing the moving boundary to the backend (validation, the moving links' check, staging
+    /// for the GPU; on the CPU the node changes on the lattice).
     pub upload: Duration,
     /// The fluid step (on the GPU: recording and queueing it; on the CPU with the overlap: the
     /// links and the start of the stream-collide, whose rest runs beside the next stages).
     pub fluid: Duration,
-    /// Reading the moving forces back (on the GPU: the wait for the step to finish).
+    /// Reading the moving forces back and converting them.
     pub readback: Duration,
     pub spreading: Duration,
     pub solids: Duration,
+    /// The host's waits for the backend's work in flight, in any stage: on the CPU for the
+    /// stream-collide the last step left running (mostly before the node changes, in upload's
+    /// place; the waiting thread runs its rows meanwhile), on the GPU for the device (the forces'
+    /// read-back, the queue's bound, staging buffers).
+    pub wait: Duration,
 }
 
 impl StageTimes {
@@ -63,7 +69,19 @@ impl StageTimes {
             readback: self.readback.saturating_sub(earlier.readback),
             spreading: self.spreading.saturating_sub(earlier.spreading),
             solids: self.solids.saturating_sub(earlier.solids),
+            wait: self.wait.saturating_sub(earlier.wait),
         }
+    }
+
+    /// The stages' times added up, the waits included.
+    pub fn total(&self) -> Duration {
+        self.coupling
+            + self.upload
+            + self.fluid
+            + self.readback
+            + self.spreading
+            + self.solids
+            + self.wait
     }
 
     /// One line per stage with milliseconds per step.
@@ -71,14 +89,22 @@ impl StageTimes {
         let per = |d: Duration| d.as_secs_f64() * 1e3 / self.steps.max(1) as f64;
         format!(
             "per step: coupling {:.3} ms, upload {:.3} ms, fluid {:.3} ms, readback {:.3} ms, \
-             spreading {:.3} ms, solids {:.3} ms",
+             spreading {:.3} ms, solids {:.3} ms, wait {:.3} ms",
             per(self.coupling),
             per(self.upload),
             per(self.fluid),
             per(self.readback),
             per(self.spreading),
-            per(self.solids)
+            per(self.solids),
+            per(self.wait)
         )
+    }
+
+    /// Adds `elapsed`, a stage's wall-clock time in which the host waited `waited` for the
+    /// backend, to `stage` (less the wait) and to the waits.
+    fn add(stage: &mut Duration, wait: &mut Duration, elapsed: Duration, waited: Duration) {
+        *stage += elapsed.saturating_sub(waited);
+        *wait += waited.min(elapsed);
     }
 }
 
@@ -606,9 +632,12 @@ impl Simulation {
                     updated?;
                     let mid = Instant::now();
                     self.times.coupling += mid - start;
+                    let before = self.fluid.host_waits().waited;
                     self.fluid
                         .set_moving_boundary(c.coupling.changes(), c.coupling.links())?;
-                    self.times.upload += mid.elapsed();
+                    let waited = self.fluid.host_waits().waited.saturating_sub(before);
+                    let t = &mut self.times;
+                    StageTimes::add(&mut t.upload, &mut t.wait, mid.elapsed(), waited);
                 }
                 Stage::GravityBalance => {
                     let (Some(b), Some(c)) = (&mut self.balance, &self.coupling) else {
@@ -632,17 +661,23 @@ impl Simulation {
                     self.fluid.set_body_force(self.fluid_body_force(t));
                 }
                 Stage::Fluid => {
+                    let before = self.fluid.host_waits().waited;
                     self.fluid.step()?;
-                    self.times.fluid += start.elapsed();
+                    let waited = self.fluid.host_waits().waited.saturating_sub(before);
+                    let t = &mut self.times;
+                    StageTimes::add(&mut t.fluid, &mut t.wait, start.elapsed(), waited);
                 }
                 Stage::ForceSpreading => {
                     let (Some(c), Some(solids)) = (&mut self.coupling, &mut self.solids) else {
                         unreachable!("the spreading stage is built with bodies");
                     };
+                    let before = self.fluid.host_waits().waited;
                     self.fluid
                         .moving_exchange(&mut c.link_forces, &mut c.node_exchange)?;
                     let mid = Instant::now();
-                    self.times.readback += mid - start;
+                    let waited = self.fluid.host_waits().waited.saturating_sub(before);
+                    let t = &mut self.times;
+                    StageTimes::add(&mut t.readback, &mut t.wait, mid - start, waited);
                     c.coupling.spread(
                         &c.link_forces,
                         &c.node_exchange,

@@ -52,8 +52,8 @@ use super::gpu::Streaming;
 use super::populations::Widen;
 use super::{DirectionSlot, DirectionValues, Populations};
 use super::{
-    Fields, FluidError, FluidSetup, FluidSolver, Grid, GuardStats, Link, LinkForce, NodeChange,
-    NodeExchange,
+    Fields, FluidError, FluidSetup, FluidSolver, Grid, GuardStats, HostWaits, Link, LinkForce,
+    NodeChange, NodeExchange,
 };
 use crate::lattice::{Q, W};
 use aligned::AlignedBuf;
@@ -62,6 +62,7 @@ use rayon::prelude::*;
 use std::ops::ControlFlow;
 use std::sync::Arc;
 use std::sync::mpsc;
+use std::time::Instant;
 
 /// The floating-point types the CPU backend runs in.
 pub trait Real:
@@ -229,6 +230,8 @@ pub struct CpuFluid<T: Real> {
         mpsc::SyncSender<StreamCollided<T>>,
         mpsc::Receiver<StreamCollided<T>>,
     ),
+    /// The waits for a stream-collide in flight so far, and their time (drains alone).
+    waits: HostWaits,
 }
 
 /// What a stream-collide task hands back: the lattices, or the panic that ended it.
@@ -369,6 +372,7 @@ impl<T: Real> CpuFluid<T> {
             overlap: true,
             in_flight: false,
             done: mpsc::sync_channel(1),
+            waits: HostWaits::default(),
         })
     }
 
@@ -378,7 +382,11 @@ impl<T: Real> CpuFluid<T> {
         if !std::mem::take(&mut self.in_flight) {
             return;
         }
-        match wait_helping(&self.done.1) {
+        let start = Instant::now();
+        let done = wait_helping(&self.done.1);
+        self.waits.drains += 1;
+        self.waits.waited += start.elapsed();
+        match done {
             Ok(lattices) => self.take_back(lattices),
             Err(panic) => std::panic::resume_unwind(panic),
         }
@@ -698,6 +706,10 @@ impl<T: Real> FluidSolver for CpuFluid<T> {
 
     fn overlaps(&self) -> bool {
         self.overlap
+    }
+
+    fn host_waits(&self) -> HostWaits {
+        self.waits
     }
 
     fn set_uniform_flow(&mut self, u: [f64; 3]) -> Result<(), FluidError> {

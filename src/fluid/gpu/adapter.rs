@@ -107,11 +107,20 @@ pub(crate) struct WaitCounters {
     pub(crate) drains: std::sync::atomic::AtomicU64,
     pub(crate) exchanges: std::sync::atomic::AtomicU64,
     pub(crate) throttles: std::sync::atomic::AtomicU64,
+    /// Nanoseconds spent in all of them.
+    pub(crate) nanos: std::sync::atomic::AtomicU64,
 }
 
 impl WaitCounters {
     pub(crate) fn count(counter: &std::sync::atomic::AtomicU64) {
         counter.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    }
+
+    /// Adds the time since `start`, when a wait began, to the time spent waiting.
+    pub(crate) fn waited_since(&self, start: std::time::Instant) {
+        let nanos = u64::try_from(start.elapsed().as_nanos()).unwrap_or(u64::MAX);
+        self.nanos
+            .fetch_add(nanos, std::sync::atomic::Ordering::Relaxed);
     }
 
     pub(crate) fn read(&self) -> crate::fluid::HostWaits {
@@ -120,6 +129,7 @@ impl WaitCounters {
             drains: self.drains.load(Relaxed),
             exchanges: self.exchanges.load(Relaxed),
             throttles: self.throttles.load(Relaxed),
+            waited: std::time::Duration::from_nanos(self.nanos.load(Relaxed)),
         }
     }
 }
@@ -223,9 +233,10 @@ impl GpuDevice {
     /// Blocks until all submitted work is done.
     pub(crate) fn wait(&self) -> Result<(), FluidError> {
         WaitCounters::count(&self.waits.drains);
-        self.device
-            .poll(wgpu::PollType::wait_indefinitely())
-            .map_err(|e| FluidError::Gpu(format!("waiting for the GPU failed: {e}")))?;
+        let start = std::time::Instant::now();
+        let polled = self.device.poll(wgpu::PollType::wait_indefinitely());
+        self.waits.waited_since(start);
+        polled.map_err(|e| FluidError::Gpu(format!("waiting for the GPU failed: {e}")))?;
         self.check()
     }
 }

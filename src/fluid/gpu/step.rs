@@ -83,13 +83,13 @@ impl GpuFluid {
         while self.in_flight.len() > MAX_IN_FLIGHT {
             let oldest = self.in_flight.pop_front().expect("the queue is not empty");
             adapter::WaitCounters::count(&self.gpu.waits.throttles);
-            self.gpu
-                .device
-                .poll(wgpu::PollType::Wait {
-                    submission_index: Some(oldest),
-                    timeout: None,
-                })
-                .map_err(|e| FluidError::Gpu(format!("waiting for a step failed: {e}")))?;
+            let start = std::time::Instant::now();
+            let polled = self.gpu.device.poll(wgpu::PollType::Wait {
+                submission_index: Some(oldest),
+                timeout: None,
+            });
+            self.gpu.waits.waited_since(start);
+            polled.map_err(|e| FluidError::Gpu(format!("waiting for a step failed: {e}")))?;
         }
         self.gpu.check()
     }
