@@ -47,9 +47,11 @@ fn run_overlapped(plan: &Plan, choice: BackendChoice, overlap: Option<bool>) -> 
     let fluid = open_backend(plan, choice).expect("backend opens");
     let mut sim = Simulation::new(plan.clone(), fluid).expect("builds");
     if let Some(overlap) = overlap {
-        let gpu = sim.fluid_mut().gpu_mut().expect("the GPU backend");
-        assert!(gpu.overlap(), "coupled GPU steps overlap by default");
-        gpu.set_overlap(overlap);
+        let fluid = sim.fluid_mut();
+        assert!(fluid.gpu_mut().is_some(), "the GPU backend");
+        assert!(fluid.overlaps(), "coupled GPU steps overlap by default");
+        fluid.set_overlap(overlap);
+        assert_eq!(fluid.overlaps(), overlap);
     }
     let mut covered_changes = 0;
     for _ in 0..plan.steps {

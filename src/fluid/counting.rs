@@ -124,6 +124,19 @@ impl FluidSolver for CountingFluid {
         bump(&self.counts.steps);
         self.inner.step()
     }
+    // The methods with defaults are forwarded too: a default here would hide the backend's own.
+    fn finish(&mut self) -> Result<(), FluidError> {
+        self.inner.finish()
+    }
+    fn set_overlap(&mut self, overlap: bool) {
+        self.inner.set_overlap(overlap)
+    }
+    fn overlaps(&self) -> bool {
+        self.inner.overlaps()
+    }
+    fn stored_populations_are_f32(&self) -> bool {
+        self.inner.stored_populations_are_f32()
+    }
     fn set_uniform_flow(&mut self, u: [f64; 3]) -> Result<(), FluidError> {
         bump(&self.counts.set_populations);
         self.inner.set_uniform_flow(u)

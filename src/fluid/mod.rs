@@ -494,8 +494,8 @@ pub trait FluidSolver {
     /// flow of a scene), without the host holding all populations at once where the backend
     /// can avoid it.
     fn set_uniform_flow(&mut self, u: [f64; 3]) -> Result<(), FluidError>;
-    /// The GPU backend itself, for its own settings (`GpuFluid::set_overlap`, the workgroup
-    /// size); `None` for the others.
+    /// The GPU backend itself, for its own settings (the workgroup size, its adapter); `None`
+    /// for the others.
     fn gpu_mut(&mut self) -> Option<&mut gpu::GpuFluid> {
         None
     }

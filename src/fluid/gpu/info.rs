@@ -4,17 +4,6 @@ use super::{AdapterSummary, GpuDevice, GpuFluid, PopulationLayout, workgroup};
 use crate::fluid::{FluidError, Relaxation};
 
 impl GpuFluid {
-    /// Whether coupled steps overlap the host's work on the forces with the stream-collide.
-    pub fn overlap(&self) -> bool {
-        self.overlap
-    }
-
-    /// Overlaps (the default) or not; the device runs the same kernels in the same order either
-    /// way, so the results are the same (`tests/gpu_coupled_parity.rs` holds them to the bit).
-    pub fn set_overlap(&mut self, overlap: bool) {
-        self.overlap = overlap;
-    }
-
     /// The adapter this backend runs on (name, backend, driver), e.g. for HDF5 attributes.
     pub fn adapter_info(&self) -> &AdapterSummary {
         self.gpu.adapter()

@@ -15,12 +15,15 @@ impl FluidSolver for GpuFluid {
         GpuFluid::finish(self)
     }
 
+    /// Coupled steps overlap the host's work on the forces with the stream-collide (the default)
+    /// or not; the device runs the same kernels in the same order either way, so the results
+    /// are the same (`tests/gpu_coupled_parity.rs` holds them to the bit).
     fn set_overlap(&mut self, overlap: bool) {
-        GpuFluid::set_overlap(self, overlap);
+        self.overlap = overlap;
     }
 
     fn overlaps(&self) -> bool {
-        self.overlap()
+        self.overlap
     }
 
     fn host_waits(&self) -> crate::fluid::HostWaits {
