@@ -32,6 +32,7 @@ impl RunRecord {
 
 /// Most numeric values of one measurement attribute taken into a summary: the summary attributes
 /// are scalars and 3-vectors; anything longer is not a summary value.
+#[cfg(feature = "hdf5")]
 const MAX_SUMMARY_VALUES: usize = 16;
 
 /// Reads the run record of the results file `path`.
