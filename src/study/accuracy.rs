@@ -789,7 +789,10 @@ pub fn markdown(results: &[CaseResult]) -> String {
 /// Writes accuracy.csv and accuracy.md into `dir` (and, with HDF5 support compiled in, the
 /// figures); returns the paths written.
 pub fn write(dir: &Path, results: &[CaseResult]) -> Result<Vec<PathBuf>, StudyError> {
-    #[cfg_attr(not(feature = "hdf5"), expect(unused_mut, reason = "the figures need HDF5"))]
+    #[cfg_attr(
+        not(feature = "hdf5"),
+        expect(unused_mut, reason = "the figures need HDF5")
+    )]
     let mut written = write_tables(dir, results)?;
     #[cfg(feature = "hdf5")]
     written.extend(figures(dir, results)?);
