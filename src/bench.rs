@@ -519,8 +519,12 @@ pub struct SceneBenchRow {
     pub ms_per_step: f64,
     /// The stage split over the timed steps.
     pub stages: crate::sim::StageTimes,
-    /// Wall time per step of the fluid alone (the periodic box of `measure`), milliseconds.
+    /// Wall time per step of the fluid alone (the periodic box of `measure`), milliseconds: the
+    /// mean of `fluid_only_around`.
     pub fluid_only_ms: f64,
+    /// The fluid alone measured before and after the coupled steps, milliseconds a step: how far
+    /// the machine drifted meanwhile, which bounds what the ratio can say.
+    pub fluid_only_around: [f64; 2],
 }
 
 impl SceneBenchRow {
@@ -536,13 +540,15 @@ impl std::fmt::Display for SceneBenchRow {
         write!(
             f,
             "scene {} on {} ({}), {x}x{y}x{z}: {:.3} ms per coupled step over {} steps, fluid alone \
-             {:.3} ms: coupled rate {:.0} % of fluid-only\n  {}",
+             {:.3} ms ({:.3} before, {:.3} after): coupled rate {:.0} % of fluid-only\n  {}",
             self.scene,
             self.backend,
             self.device,
             self.ms_per_step,
             self.steps,
             self.fluid_only_ms,
+            self.fluid_only_around[0],
+            self.fluid_only_around[1],
             100.0 * self.coupled_ratio(),
             self.stages.report()
         )
@@ -550,7 +556,7 @@ impl std::fmt::Display for SceneBenchRow {
 }
 
 /// Times `steps` steps of a scene's whole stepper on `backend` (after `warmup` steps), with no
-/// output, then the fluid alone on the same grid and operator for `fluid_seconds`.
+/// output, and the fluid alone on the same grid and operator for `fluid_seconds` before and after.
 pub fn measure_scene(
     mut plan: crate::scene::Plan,
     backend: BenchBackend,
@@ -586,6 +592,11 @@ pub fn measure_scene(
     // The scene was checked for memory on its own backend.
     plan.check_memory_on(choice, &scene)
         .map_err(|e| err(e.to_string()))?;
+    let cells = (size[0] * size[1] * size[2]) as f64;
+    // The fluid alone before and after the scene (one lattice at a time in memory): a shared
+    // machine's rate drifts by tens of percent within a minute, and the two say by how much.
+    let fluid_only_ms = |b: &BenchRow| cells / (b.mlups * 1e6) * 1e3;
+    let before_ms = fluid_only_ms(&measure(backend, size, collision, 3, fluid_seconds)?);
     let fluid = crate::sim::open_backend(&plan, choice)?;
     let mut sim = crate::sim::Simulation::new(plan, fluid).map_err(|e| err(e.to_string()))?;
     for _ in 0..warmup {
@@ -608,8 +619,7 @@ pub fn measure_scene(
     let stages = sim.stage_times().since(&before);
     let device = sim.device();
     drop(sim);
-    let fluid_only = measure(backend, size, collision, 3, fluid_seconds)?;
-    let cells = (size[0] * size[1] * size[2]) as f64;
+    let after_ms = fluid_only_ms(&measure(backend, size, collision, 3, fluid_seconds)?);
     Ok(SceneBenchRow {
         scene,
         backend: backend.label(),
@@ -618,7 +628,8 @@ pub fn measure_scene(
         steps,
         ms_per_step: seconds * 1e3 / steps as f64,
         stages,
-        fluid_only_ms: cells / (fluid_only.mlups * 1e6) * 1e3,
+        fluid_only_ms: 0.5 * (before_ms + after_ms),
+        fluid_only_around: [before_ms, after_ms],
     })
 }
 
@@ -700,5 +711,10 @@ every = 0
             "the stages ({staged:?}) cannot take longer than the steps: {row}"
         );
         assert!(row.fluid_only_ms > 0.0 && row.coupled_ratio() > 0.0);
+        let [before, after] = row.fluid_only_around;
+        assert!(
+            before > 0.0 && after > 0.0 && row.fluid_only_ms == 0.5 * (before + after),
+            "the fluid alone is the mean of its two measurements: {row}"
+        );
     }
 }
