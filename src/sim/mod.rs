@@ -636,8 +636,8 @@ impl Simulation {
                     self.fluid
                         .set_moving_boundary(c.coupling.changes(), c.coupling.links())?;
                     let waited = self.fluid.host_waits().waited.saturating_sub(before);
-                    let t = &mut self.times;
-                    StageTimes::add(&mut t.upload, &mut t.wait, mid.elapsed(), waited);
+                    let times = &mut self.times;
+                    StageTimes::add(&mut times.upload, &mut times.wait, mid.elapsed(), waited);
                 }
                 Stage::GravityBalance => {
                     let (Some(b), Some(c)) = (&mut self.balance, &self.coupling) else {
@@ -664,8 +664,8 @@ impl Simulation {
                     let before = self.fluid.host_waits().waited;
                     self.fluid.step()?;
                     let waited = self.fluid.host_waits().waited.saturating_sub(before);
-                    let t = &mut self.times;
-                    StageTimes::add(&mut t.fluid, &mut t.wait, start.elapsed(), waited);
+                    let times = &mut self.times;
+                    StageTimes::add(&mut times.fluid, &mut times.wait, start.elapsed(), waited);
                 }
                 Stage::ForceSpreading => {
                     let (Some(c), Some(solids)) = (&mut self.coupling, &mut self.solids) else {
@@ -676,8 +676,8 @@ impl Simulation {
                         .moving_exchange(&mut c.link_forces, &mut c.node_exchange)?;
                     let mid = Instant::now();
                     let waited = self.fluid.host_waits().waited.saturating_sub(before);
-                    let t = &mut self.times;
-                    StageTimes::add(&mut t.readback, &mut t.wait, mid - start, waited);
+                    let times = &mut self.times;
+                    StageTimes::add(&mut times.readback, &mut times.wait, mid - start, waited);
                     c.coupling.spread(
                         &c.link_forces,
                         &c.node_exchange,
