@@ -116,13 +116,6 @@ impl WaitCounters {
         counter.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
     }
 
-    /// Adds the time since `start`, when a wait began, to the time spent waiting.
-    pub(crate) fn waited_since(&self, start: std::time::Instant) {
-        let nanos = u64::try_from(start.elapsed().as_nanos()).unwrap_or(u64::MAX);
-        self.nanos
-            .fetch_add(nanos, std::sync::atomic::Ordering::Relaxed);
-    }
-
     pub(crate) fn read(&self) -> crate::fluid::HostWaits {
         use std::sync::atomic::Ordering::Relaxed;
         crate::fluid::HostWaits {
@@ -232,11 +225,25 @@ impl GpuDevice {
 
     /// Blocks until all submitted work is done.
     pub(crate) fn wait(&self) -> Result<(), FluidError> {
-        WaitCounters::count(&self.waits.drains);
-        let start = std::time::Instant::now();
-        let polled = self.device.poll(wgpu::PollType::wait_indefinitely());
-        self.waits.waited_since(start);
-        polled.map_err(|e| FluidError::Gpu(format!("waiting for the GPU failed: {e}")))?;
+        self.poll_waiting(&self.waits.drains, wgpu::PollType::wait_indefinitely())
+            .map_err(|e| FluidError::Gpu(format!("waiting for the GPU failed: {e}")))?;
         self.check()
+    }
+
+    /// Every wait of the host on this device: polls it with `poll`, counting the wait in
+    /// `cause` (one of `self.waits`' counters) and adding its time to theirs.
+    pub(crate) fn poll_waiting(
+        &self,
+        cause: &std::sync::atomic::AtomicU64,
+        poll: wgpu::PollType,
+    ) -> Result<wgpu::PollStatus, wgpu::PollError> {
+        WaitCounters::count(cause);
+        let start = std::time::Instant::now();
+        let polled = self.device.poll(poll);
+        let nanos = u64::try_from(start.elapsed().as_nanos()).unwrap_or(u64::MAX);
+        self.waits
+            .nanos
+            .fetch_add(nanos, std::sync::atomic::Ordering::Relaxed);
+        polled
     }
 }

@@ -348,13 +348,10 @@ impl MovingExchange {
         let slot = &self.ring[self.next];
         while !slot.ready.load(Ordering::Acquire) {
             // The slot's last copy is still running: wait for the queue (rare with three slots).
-            super::adapter::WaitCounters::count(&gpu.waits.drains);
-            let start = std::time::Instant::now();
-            let polled = gpu.device.poll(wgpu::PollType::wait_indefinitely());
-            gpu.waits.waited_since(start);
-            polled.map_err(|e| {
-                FluidError::Gpu(format!("waiting for a staging buffer failed: {e}"))
-            })?;
+            gpu.poll_waiting(&gpu.waits.drains, wgpu::PollType::wait_indefinitely())
+                .map_err(|e| {
+                    FluidError::Gpu(format!("waiting for a staging buffer failed: {e}"))
+                })?;
         }
         if let Some(l) = links {
             self.link_count = l.len();
@@ -463,14 +460,12 @@ impl MovingExchange {
         let Some((index, links, changes)) = self.in_flight.take() else {
             return Ok(());
         };
-        super::adapter::WaitCounters::count(&gpu.waits.exchanges);
-        let start = std::time::Instant::now();
-        let polled = gpu.device.poll(wgpu::PollType::Wait {
+        let until = wgpu::PollType::Wait {
             submission_index: Some(index),
             timeout: None,
-        });
-        gpu.waits.waited_since(start);
-        polled.map_err(|e| FluidError::Gpu(format!("waiting for the coupled step failed: {e}")))?;
+        };
+        gpu.poll_waiting(&gpu.waits.exchanges, until)
+            .map_err(|e| FluidError::Gpu(format!("waiting for the coupled step failed: {e}")))?;
         if !self.readback_done.load(Ordering::Acquire) {
             return Err(FluidError::Gpu(
                 "the moving read-back did not map after its step finished".into(),

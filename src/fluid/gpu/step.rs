@@ -2,7 +2,7 @@
 //! sequence of [`Kernel`]s.
 
 use super::kernels::{Kernels, dispatch_size, dispatch_size_of};
-use super::{FieldBuffers, GpuFluid, Kernel, MAX_IN_FLIGHT, Moving, adapter};
+use super::{FieldBuffers, GpuFluid, Kernel, MAX_IN_FLIGHT, Moving};
 use crate::fluid::FluidError;
 use crate::fluid::fluctuations::step_key;
 
@@ -82,14 +82,13 @@ impl GpuFluid {
         self.in_flight.push_back(index);
         while self.in_flight.len() > MAX_IN_FLIGHT {
             let oldest = self.in_flight.pop_front().expect("the queue is not empty");
-            adapter::WaitCounters::count(&self.gpu.waits.throttles);
-            let start = std::time::Instant::now();
-            let polled = self.gpu.device.poll(wgpu::PollType::Wait {
+            let until = wgpu::PollType::Wait {
                 submission_index: Some(oldest),
                 timeout: None,
-            });
-            self.gpu.waits.waited_since(start);
-            polled.map_err(|e| FluidError::Gpu(format!("waiting for a step failed: {e}")))?;
+            };
+            self.gpu
+                .poll_waiting(&self.gpu.waits.throttles, until)
+                .map_err(|e| FluidError::Gpu(format!("waiting for a step failed: {e}")))?;
         }
         self.gpu.check()
     }
