@@ -3,15 +3,20 @@
 //! arrangements a lattice alternates between: aligned, f*_i(x) at (x, i), and swapped, f*_i(x) at
 //! (x + c_i, opposite(i)).
 //!
-//! A row at a time: its 19 runs copied into a buffer, its fluid cells collided chunk by chunk by
-//! the two-lattice kernel's lane-wise operators (with their thermal noise), whose lanes give the
-//! values of the scalar operators of `collide` and the per-cell noise of
-//! `fluctuations::add_noise` to the bit (`tests/fluid_cpu_fast_path.rs`), and the runs copied
-//! back. So a run in place gives the two-lattice run's values to the bit
-//! (`tests/fluid_in_place.rs`), in half the memory.
+//! A row at a time, in chunks of cells as the two-lattice kernel takes a row: each direction of a
+//! chunk is read as one run from the slots of the arrangement the lattice is in, the chunk is
+//! collided by the two-lattice kernel's lane-wise operators (with their thermal noise), whose lanes
+//! give the values of the scalar operators of `collide` and the per-cell noise of
+//! `fluctuations::add_noise` to the bit (`tests/fluid_cpu_fast_path.rs`), and each direction goes
+//! back as one run into slots the chunk has just read. So a run in place gives the two-lattice
+//! run's values to the bit (`tests/fluid_in_place.rs`), in half the memory, and writes only lines
+//! it holds: a second lattice's stores first read each line they write (write-allocate), which
+//! makes 3 x 19 values of traffic a cell update where this kernel moves 2 x 19.
 
 use super::collide_lanes::{Chunk, ChunkCollision};
-use super::stream_collide::{Isa, StepNoise, WithOperator, with_operator};
+use super::stream_collide::{
+    Isa, PREFETCH_AHEAD, StepNoise, WithOperator, count_set, prefetch_lines, with_operator,
+};
 use super::{Real, SharedMut, stride_of};
 use crate::fluid::{Grid, Relaxation, wrap};
 use crate::lattice::{C, OPPOSITE, Q};
@@ -97,12 +102,10 @@ impl Slots for Swapped {
 /// f*_i(x) back into the slots it read, which leaves the lattice in the other arrangement. Solid
 /// cells are left alone.
 ///
-/// A row of cells (fixed y and z) at a time: each direction's values are copied in as one run of
-/// the row (from the neighbouring row, shifted by c_i, when aligned; from the row itself when
-/// swapped), collided chunk by chunk (`collide_row`), and copied out as runs, so that memory is
-/// read and written in the lattice's own order. A row's slots are its own in either arrangement,
-/// so rows run in parallel and a row reads all its slots before it writes any. The operator is
-/// built once a step, as for the two-lattice kernel (`stream_collide::with_operator`).
+/// A row of cells (fixed y and z) at a time, chunk by chunk (`row_in_place`): a cell's slots are
+/// its own in either arrangement, so rows run in parallel, and a chunk reads all its slots before
+/// it writes them. The operator is built once a step, as for the two-lattice kernel
+/// (`stream_collide::with_operator`).
 #[expect(
     clippy::too_many_arguments,
     reason = "the inputs of the two-lattice kernel, with the arrangement in place of a second lattice"
@@ -144,7 +147,9 @@ pub fn stream_collide_in_place<T: Real>(
     with_operator(relax, rho0, force, noise, step);
 }
 
-/// The rows of [`stream_collide_in_place`], with its operator built and the chunk width `L`.
+/// The rows of [`stream_collide_in_place`], with its operator built and the chunk width `L`, in
+/// parallel, each compiled for the instruction set the CPU has (`Isa`), as the two-lattice
+/// kernel's rows are.
 fn rows<T: Real, K: ChunkCollision<T>, const L: usize>(
     grid: &Grid,
     solid: &[bool],
@@ -153,181 +158,296 @@ fn rows<T: Real, K: ChunkCollision<T>, const L: usize>(
     op: &K,
 ) {
     let stride = stride_of(grid, g.len());
-    let ptr = SharedMut::new(g.as_mut_ptr());
-    let (nx, ny, nz) = (grid.nx, grid.ny, grid.nz);
-    // The first index of the run of direction i holding the row's f_i (sign -1) or receiving its
-    // f*_i (sign +1), and the shift of x along it.
-    let run = move |i: usize, y: usize, z: usize, sign: i64| -> (usize, i64) {
-        let c = C[i];
-        let yy = wrap(y as i64 + sign * c[1] as i64, ny);
-        let zz = wrap(z as i64 + sign * c[2] as i64, nz);
-        (nx * (yy + ny * zz), sign * c[0] as i64)
-    };
+    let lattice = SharedMut::new(g.as_mut_ptr());
     let isa = Isa::detect();
-    (0..ny * nz).into_par_iter().for_each_init(
-        || vec![T::zero(); Q * nx],
-        |buf, row| {
-            let (y, z) = (row % ny, row / ny);
-            let cells = &solid[nx * row..nx * (row + 1)];
-            if cells.iter().all(|&s| s) {
-                return;
-            }
-            // A row without solid cells moves each direction's run as whole copies: the run
-            // shifted by c_x is the row's run but for one value that wraps.
-            let fluid_row = !cells.contains(&true);
-            // In: buf[i * nx + x] = f_i(x). Aligned: f*_i(x - c_i) at (x - c_i, i); swapped: at
-            // (x, opposite(i)).
-            for i in 0..Q {
-                let out = &mut buf[i * nx..(i + 1) * nx];
-                let (base, dx) = if swapped {
-                    (OPPOSITE[i] * stride + nx * row, 0)
-                } else {
-                    let (start, dx) = run(i, y, z, -1);
-                    (i * stride + start, dx)
-                };
-                // SAFETY: the run base .. base + nx is this row's alone (see above), in range.
-                let from = unsafe { std::slice::from_raw_parts(ptr.get().add(base), nx) };
-                shifted_copy(from, out, dx);
-            }
-            match isa {
-                Isa::Baseline => collide_row::<T, K, L>(buf, nx, cells, nx * row, op),
-                // SAFETY (both): `detect` found the instruction set on this CPU.
-                #[cfg(target_arch = "x86_64")]
-                Isa::Avx2 => unsafe { collide_row_avx2::<T, K, L>(buf, nx, cells, nx * row, op) },
-                #[cfg(all(target_arch = "x86_64", not(debug_assertions)))]
-                Isa::Avx512 => unsafe {
-                    collide_row_avx512::<T, K, L>(buf, nx, cells, nx * row, op)
-                },
-            }
-            // Out: f*_i(x) to the slots read. Aligned: (x + c_i, opposite(i)); swapped: (x, i).
-            for i in 0..Q {
-                let values = &buf[i * nx..(i + 1) * nx];
-                let (base, dx) = if swapped {
-                    (i * stride + nx * row, 0)
-                } else {
-                    let (start, dx) = run(i, y, z, 1);
-                    (OPPOSITE[i] * stride + start, dx)
-                };
-                if fluid_row {
-                    // SAFETY: as above.
-                    let to = unsafe { std::slice::from_raw_parts_mut(ptr.get().add(base), nx) };
-                    // The value of cell x goes to x + dx: the inverse of the copy by -dx.
-                    shifted_copy(values, to, -dx);
-                    continue;
-                }
-                let fluid = values
-                    .iter()
-                    .zip(cells)
-                    .enumerate()
-                    .filter(|(_, (_, s))| !**s);
-                for (x, (v, _)) in fluid {
-                    let xd = wrap(x as i64 + dx, nx);
-                    // SAFETY: as above.
-                    unsafe { *ptr.get().add(base + xd) = *v };
-                }
-            }
-        },
-    );
+    (0..grid.ny * grid.nz).into_par_iter().for_each(|row| {
+        let g = lattice.get();
+        // SAFETY (all three): `g` holds the Q * stride values of a lattice on `grid`, and the
+        // slots of a row's cells are that row's alone in either arrangement, so no other task
+        // touches them; `detect` found the instruction set on this CPU.
+        match isa {
+            Isa::Baseline => unsafe {
+                row_in_place::<T, K, L>(grid, solid, g, stride, swapped, op, row)
+            },
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2 => unsafe {
+                row_in_place_avx2::<T, K, L>(grid, solid, g, stride, swapped, op, row)
+            },
+            #[cfg(all(target_arch = "x86_64", not(debug_assertions)))]
+            Isa::Avx512 => unsafe {
+                row_in_place_avx512::<T, K, L>(grid, solid, g, stride, swapped, op, row)
+            },
+        }
+    });
 }
 
-/// `to[x] = from[x + dx]` with x + dx wrapped into the row, for a shift dx of -1, 0 or 1: one
-/// copy of the shared part and one value at the end that wraps.
-#[inline(always)]
-fn shifted_copy<T: Copy>(from: &[T], to: &mut [T], dx: i64) {
-    let nx = from.len();
-    debug_assert_eq!(to.len(), nx);
-    match dx {
-        0 => to.copy_from_slice(from),
-        -1 => {
-            to[0] = from[nx - 1];
-            to[1..].copy_from_slice(&from[..nx - 1]);
-        }
-        1 => {
-            to[..nx - 1].copy_from_slice(&from[1..]);
-            to[nx - 1] = from[0];
-        }
-        _ => unreachable!("a lattice shift is -1, 0 or 1, not {dx}"),
-    }
-}
-
-/// Collides the fluid cells of one row held in `buf` (`buf[i * nx + x]` is f_i of cell x, and
-/// `first` the row's first cell) in place by `op`, the two-lattice kernel's lane-wise operator
-/// (with the step's thermal noise when there is some), chunk by chunk as that kernel takes a row:
-/// whole chunks, the last one overlapping the one before when the row is longer than a chunk but
-/// not a whole number of them, or one short chunk padded with zeros when the row is shorter than
-/// a chunk.
-/// Every lane is collided alone, so solid cells, padding and the cells a last chunk shares with
-/// the one before are computed from whatever they hold and not written back; a fluid cell's
-/// values are those of the scalar `collide` and `add_noise` to the bit
-/// (`tests/fluid_cpu_fast_path.rs`).
-#[inline(always)]
-fn collide_row<T: Real, K: ChunkCollision<T>, const L: usize>(
-    buf: &mut [T],
-    nx: usize,
-    cells: &[bool],
-    first: usize,
-    op: &K,
-) {
-    let mut x0 = 0;
-    while x0 < nx {
-        // This chunk's cells are x0 .. end; it starts at `start`, before x0 for a last chunk
-        // that overlaps the one before.
-        let end = (x0 + L).min(nx);
-        let start = if nx > L { end - L } else { x0 };
-        let len = end - start;
-        let mine = &cells[x0..end];
-        if !mine.contains(&false) {
-            x0 = end;
-            continue;
-        }
-        let mut g: Chunk<T, L> = [[T::zero(); L]; Q];
-        for (i, gi) in g.iter_mut().enumerate() {
-            gi[..len].copy_from_slice(&buf[i * nx + start..i * nx + end]);
-        }
-        op.apply(&mut g, first + start);
-        let lanes = x0 - start..len;
-        if !mine.contains(&true) {
-            for (i, gi) in g.iter().enumerate() {
-                buf[i * nx + x0..i * nx + end].copy_from_slice(&gi[lanes.clone()]);
-            }
-        } else {
-            for l in lanes.filter(|&l| !cells[start + l]) {
-                for (i, gi) in g.iter().enumerate() {
-                    buf[i * nx + start + l] = gi[l];
-                }
-            }
-        }
-        x0 = end;
-    }
-}
-
-/// `collide_row` compiled for one instruction set (`Isa`), as the two-lattice kernel's row is.
-macro_rules! collide_row_for {
+/// `row_in_place` compiled for one instruction set (`Isa`), as the two-lattice kernel's row is.
+macro_rules! row_in_place_for {
     ($(#[$cfg:meta])* $name:ident, $features:literal) => {
         $(#[$cfg])*
         #[target_feature(enable = $features)]
-        fn $name<T: Real, K: ChunkCollision<T>, const L: usize>(
-            buf: &mut [T],
-            nx: usize,
-            cells: &[bool],
-            first: usize,
+        /// # Safety
+        /// As `row_in_place`, on a CPU with these features.
+        unsafe fn $name<T: Real, K: ChunkCollision<T>, const L: usize>(
+            grid: &Grid,
+            solid: &[bool],
+            g: *mut T,
+            stride: usize,
+            swapped: bool,
             op: &K,
+            row: usize,
         ) {
-            collide_row::<T, K, L>(buf, nx, cells, first, op);
+            // SAFETY: the caller's contract is this function's.
+            unsafe { row_in_place::<T, K, L>(grid, solid, g, stride, swapped, op, row) };
         }
     };
 }
 
-collide_row_for!(
+row_in_place_for!(
     #[cfg(target_arch = "x86_64")]
-    collide_row_avx2,
+    row_in_place_avx2,
     "avx2,fma"
 );
-collide_row_for!(
+row_in_place_for!(
     #[cfg(all(target_arch = "x86_64", not(debug_assertions)))]
-    collide_row_avx512,
+    row_in_place_avx512,
     "avx512f"
 );
+
+/// Where the cells of one row read their populations, and so write them: f_i of cell x lies at
+/// `read[i] + x - shift[i]`, with x - shift[i] wrapped into the row. Aligned: f*_i(x - c_i) at
+/// (x - c_i, i), in the source row of direction i, the two-lattice kernel's pull; swapped: at
+/// (x, opposite(i)), in the row itself, unshifted. Either way f*_i(x) goes where f_opposite(i)(x)
+/// came from: aligned, (x + c_i, opposite(i)) is (x - c_opposite(i), opposite(i)); swapped,
+/// (x, i) is (x, opposite(opposite(i))). So a cell writes exactly the slots it read.
+struct RowSlots {
+    read: [usize; Q],
+    shift: [isize; Q],
+    nx: usize,
+}
+
+impl RowSlots {
+    #[inline(always)]
+    fn of(grid: &Grid, stride: usize, swapped: bool, row: usize) -> Self {
+        let (nx, ny, nz) = (grid.nx, grid.ny, grid.nz);
+        let mut read = [0; Q];
+        let mut shift = [0; Q];
+        if swapped {
+            each!(i {
+                read[i] = OPPOSITE[i] * stride + nx * row;
+            });
+        } else {
+            // The nine source rows y - c_y, z - c_z, as the two-lattice kernel forms them.
+            let (y, z) = (row % ny, row / ny);
+            let sy = [1i64, 0, -1].map(|c| wrap(y as i64 - c, ny));
+            let sz = [1i64, 0, -1].map(|c| wrap(z as i64 - c, nz));
+            each!(i {
+                let (cy, cz) = ((1 - C[i][1]) as usize, (1 - C[i][2]) as usize);
+                read[i] = i * stride + nx * (sy[cy] + ny * sz[cz]);
+                shift[i] = C[i][0] as isize;
+            });
+        }
+        Self { read, shift, nx }
+    }
+
+    /// The index of f_i of cell `x` of the row.
+    #[inline(always)]
+    fn at(&self, i: usize, x: usize) -> usize {
+        let s = x as isize - self.shift[i];
+        let nx = self.nx as isize;
+        let s = if s < 0 {
+            s + nx
+        } else if s >= nx {
+            s - nx
+        } else {
+            s
+        };
+        self.read[i] + s as usize
+    }
+}
+
+/// Streams and collides the fluid cells of row `row` (y = row % ny, z = row / ny) in place, a
+/// chunk of `L` cells at a time, as the two-lattice kernel takes a row: whole chunks, the last one
+/// overlapping the one before when the row is longer than a chunk but not a whole number of
+/// them. A whole chunk with at most half its cells solid reads each direction as one run (at the
+/// row's ends the lane that wraps alone), is collided by `op`, and is written back as one run
+/// per direction into the slots it was read from (`RowSlots`), its solid cells and the cells
+/// it shares with the chunk before first taking back what their slots hold; other chunks, and
+/// rows shorter than a chunk, are read and written a cell at a time. Memory is read and written
+/// in the lattice's order, the lines of the chunk `PREFETCH_AHEAD` cells on asked for ahead, and
+/// each line a chunk writes is one it has just read (no write-allocate read, as a second
+/// lattice's stores make).
+///
+/// # Safety
+/// `g` points to a lattice of `Q * stride` values on `grid` (stride at least its cells) whose
+/// slots of this row's cells no other thread touches meanwhile; `row < ny * nz`.
+#[inline(always)]
+unsafe fn row_in_place<T: Real, K: ChunkCollision<T>, const L: usize>(
+    grid: &Grid,
+    solid: &[bool],
+    g: *mut T,
+    stride: usize,
+    swapped: bool,
+    op: &K,
+    row: usize,
+) {
+    let nx = grid.nx;
+    let base = nx * row;
+    let cells = &solid[base..base + nx];
+    let solids = count_set(cells);
+    if solids == nx {
+        return;
+    }
+    let slots = RowSlots::of(grid, stride, swapped, row);
+    let mut chunk: Chunk<T, L> = [[T::zero(); L]; Q];
+    let mut x0 = 0;
+    while x0 < nx {
+        // This chunk's lanes hold cells start .. start + len; its own are x0 onwards, those
+        // before (a last chunk's overlap) the chunk before's, already written.
+        let start = if nx > L { x0.min(nx - L) } else { 0 };
+        let len = L.min(nx);
+        let mask = &cells[start..start + len];
+        let own = x0 - start;
+        let in_chunk = if solids == 0 { 0 } else { count_set(mask) };
+        if solids > 0 && count_set(&mask[own..]) == len - own {
+            x0 = start + len;
+            continue;
+        }
+        if len == L && in_chunk <= L / 2 {
+            let mut keep = [false; L];
+            let kept = own > 0 || in_chunk > 0;
+            if kept {
+                for (l, k) in keep.iter_mut().enumerate() {
+                    *k = l < own || mask[l];
+                }
+            }
+            // SAFETY: the chunk's cells lie in this row, as the caller's contract has it.
+            unsafe {
+                whole_chunk(
+                    &mut chunk,
+                    g,
+                    &slots,
+                    op,
+                    start,
+                    base,
+                    kept.then_some(&keep),
+                )
+            };
+        } else {
+            // SAFETY: as above.
+            unsafe { cell_chunk(&mut chunk, g, &slots, op, start, len, own, mask, base) };
+        }
+        x0 = start + len;
+    }
+}
+
+/// One whole chunk of `L` cells from `start` in place (see `row_in_place`); the cells that `keep`
+/// marks, when given, are written with the values their slots hold.
+///
+/// # Safety
+/// `g` points to the lattice `slots` index, whose slots of the row's cells start .. start + L
+/// (`start + L <= nx`) no other thread touches meanwhile; `base` is the row's first cell.
+#[inline(always)]
+unsafe fn whole_chunk<T: Real, K: ChunkCollision<T>, const L: usize>(
+    chunk: &mut Chunk<T, L>,
+    g: *mut T,
+    slots: &RowSlots,
+    op: &K,
+    start: usize,
+    base: usize,
+    keep: Option<&[bool; L]>,
+) {
+    let (first, last) = (start == 0, start + L == slots.nx);
+    let (read, shift, nx) = (&slots.read, &slots.shift, slots.nx);
+    each!(i {
+        let from = (read[i] + start).wrapping_add_signed(-shift[i]);
+        prefetch_lines::<T, L>(g.wrapping_add(from + PREFETCH_AHEAD), None);
+        // SAFETY (the three copies): away from the row's ends the L values from `from` lie in
+        // the row's run of direction i; a first chunk with shift 1 starts one value before the
+        // row and a last with shift -1 ends one after it, so those copy L - 1 values and take
+        // the lane that wraps from the row's other end.
+        unsafe {
+            if shift[i] == 1 && first {
+                std::ptr::copy_nonoverlapping(g.add(from + 1), chunk[i][1..].as_mut_ptr(), L - 1);
+                chunk[i][0] = *g.add(read[i] + nx - 1);
+            } else if shift[i] == -1 && last {
+                std::ptr::copy_nonoverlapping(g.add(from), chunk[i].as_mut_ptr(), L - 1);
+                chunk[i][L - 1] = *g.add(read[i]);
+            } else {
+                std::ptr::copy_nonoverlapping(g.add(from), chunk[i].as_mut_ptr(), L);
+            }
+        }
+    });
+    op.apply(chunk, base + start);
+    if let Some(keep) = keep {
+        // Kept lanes were computed from whatever their slots held (every lane is computed
+        // alone) and take back those slots' values, bit for bit, to be written again.
+        for (l, _) in keep.iter().enumerate().filter(|(_, k)| **k) {
+            for (i, ci) in chunk.iter_mut().enumerate() {
+                // SAFETY: a slot of cell start + l, in the lattice and this task's.
+                ci[l] = unsafe { *g.add(slots.at(OPPOSITE[i], start + l)) };
+            }
+        }
+    }
+    each!(i {
+        // f*_i goes where f_opposite(i) came from, with the same wrapped lane.
+        let o = OPPOSITE[i];
+        let to = (read[o] + start).wrapping_add_signed(-shift[o]);
+        // SAFETY: the slots read above, as said there.
+        unsafe {
+            if shift[o] == 1 && first {
+                std::ptr::copy_nonoverlapping(chunk[i][1..].as_ptr(), g.add(to + 1), L - 1);
+                *g.add(read[o] + nx - 1) = chunk[i][0];
+            } else if shift[o] == -1 && last {
+                std::ptr::copy_nonoverlapping(chunk[i].as_ptr(), g.add(to), L - 1);
+                *g.add(read[o]) = chunk[i][L - 1];
+            } else {
+                std::ptr::copy_nonoverlapping(chunk[i].as_ptr(), g.add(to), L);
+            }
+        }
+    });
+}
+
+/// A chunk of `len` cells from `start` in place a cell at a time: mostly solid chunks and rows
+/// shorter than a chunk (whose lanes past `len` are zeros, computed and dropped). Only the fluid
+/// cells from lane `own` on are written.
+///
+/// # Safety
+/// As `whole_chunk`, for the cells start .. start + len; `mask` holds their solid flags.
+#[expect(
+    clippy::too_many_arguments,
+    reason = "the chunk, its lattice and where it lies; one call site, inlined"
+)]
+#[inline(always)]
+unsafe fn cell_chunk<T: Real, K: ChunkCollision<T>, const L: usize>(
+    chunk: &mut Chunk<T, L>,
+    g: *mut T,
+    slots: &RowSlots,
+    op: &K,
+    start: usize,
+    len: usize,
+    own: usize,
+    mask: &[bool],
+    base: usize,
+) {
+    for (i, ci) in chunk.iter_mut().enumerate() {
+        for (l, v) in ci.iter_mut().enumerate() {
+            // SAFETY: a slot of cell start + l of this row.
+            *v = if l < len {
+                unsafe { *g.add(slots.at(i, start + l)) }
+            } else {
+                T::zero()
+            };
+        }
+    }
+    op.apply(chunk, base + start);
+    for l in (own..len).filter(|&l| !mask[l]) {
+        for (i, ci) in chunk.iter().enumerate() {
+            // SAFETY: as above.
+            unsafe { *g.add(slots.at(OPPOSITE[i], start + l)) = ci[l] };
+        }
+    }
+}
 
 /// Turns a swapped lattice aligned, or an aligned one swapped: the slots (x, i) and
 /// (x + c_i, opposite(i)) of each pair of opposite directions trade values, for every cell,

@@ -660,7 +660,7 @@ fn flag_bytes(flags: &[bool]) -> &[u8] {
 
 /// How many flags are set, as one sum over the flags' bytes.
 #[inline(always)]
-fn count_set(flags: &[bool]) -> usize {
+pub(super) fn count_set(flags: &[bool]) -> usize {
     flag_bytes(flags).iter().map(|&b| usize::from(b)).sum()
 }
 
@@ -715,7 +715,7 @@ fn gather<T: Real, const L: usize>(
 }
 
 /// How far ahead of the chunk being gathered the next sources are prefetched, in cells.
-const PREFETCH_AHEAD: usize = 32;
+pub(super) const PREFETCH_AHEAD: usize = 32;
 
 /// Asks for the source and destination lines of the chunk `PREFETCH_AHEAD` cells on, so that
 /// their loads overlap the collision of this chunk: the 38 streams of the structure-of-arrays
@@ -770,7 +770,7 @@ fn prefetch_wrapped<T>(w: *const T) {
 /// MLUPS, f64 level). Destinations go to L1, where the stores need them (without their prefetch
 /// f64 drops by a quarter).
 #[inline(always)]
-fn prefetch_lines<T, const L: usize>(s: *const T, d: Option<*const T>) {
+pub(super) fn prefetch_lines<T, const L: usize>(s: *const T, d: Option<*const T>) {
     #[cfg(target_arch = "x86_64")]
     {
         use std::arch::x86_64::{_MM_HINT_T0, _MM_HINT_T1, _mm_prefetch};
