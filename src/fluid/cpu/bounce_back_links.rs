@@ -32,8 +32,8 @@ use crate::lattice::{C, OPPOSITE, Q, W};
 use rayon::prelude::*;
 
 /// The density deviation of `cell`, the sum of its 19 populations `read(i, cell)` in direction
-/// order.
-#[inline(always)]
+/// order: the tests' reference for [`density_deviation_of`].
+#[cfg(test)]
 fn density_deviation<T: Real>(read: impl Fn(usize, u32) -> T, cell: u32) -> T {
     let mut drho = T::zero();
     for d in 0..Q {
@@ -42,19 +42,34 @@ fn density_deviation<T: Real>(read: impl Fn(usize, u32) -> T, cell: u32) -> T {
     drho
 }
 
-/// The reflected population of one link and its momentum-exchange force, from the populations
-/// `read(i, cell)` of the post-collision lattice. `upstream_fluid` says whether the link's upstream
-/// cell may be used; `drho` gives the density deviation of the link's cell
-/// ([`density_deviation`]), asked for only when the wall moves along c_i.
+/// The density deviation of `cell`, the sum of its 19 populations in direction order, with the
+/// cell's 19 slots formed at once (`Slots::of_cell`) and `value` giving the lattice's value at an
+/// index: forming each slot alone costs a swapped lattice a division a direction.
 #[inline(always)]
-fn reflect<T: Real>(
+fn density_deviation_of<T: Real, S: Slots>(value: impl Fn(usize) -> T, slots: &S, cell: u32) -> T {
+    let mut drho = T::zero();
+    for k in slots.of_cell(cell as usize) {
+        drho = drho + value(k);
+    }
+    drho
+}
+
+/// The reflected population of one checked link and its momentum-exchange force, from the
+/// post-collision lattice laid out as `slots` say, `value` giving its value at an index.
+/// `upstream_fluid` says whether the link's upstream cell may be used; `drho` gives the density
+/// deviation of the link's cell ([`density_deviation_of`]), asked for only when the wall moves
+/// along c_i. The slots are found from the link's target and upstream cells (`at_neighbour`),
+/// which a checked link holds as the true neighbours.
+#[inline(always)]
+fn reflect<T: Real, S: Slots>(
     link: &Link,
     upstream_fluid: bool,
-    read: impl Fn(usize, u32) -> T,
+    slots: &S,
+    value: impl Fn(usize) -> T,
     drho: impl FnOnce() -> T,
     rho0: T,
 ) -> (T, LinkForce) {
-    let c = link.cell;
+    let c = link.cell as usize;
     let i = link.dir as usize;
     let k = OPPOSITE[i];
     let ci = C[i];
@@ -69,17 +84,21 @@ fn reflect<T: Real>(
     let q = T::of(link.q as f64);
     let half = T::of(0.5);
     let two = T::of(2.0);
-    let gi = read(i, c);
+    let gi = value(slots.at_neighbour(i, c, link.target as usize));
     let reflected = if q < half {
         // Without a fluid upstream cell the q < 1/2 branch degrades to half-way bounce-back.
         let (upstream, q_eff) = if upstream_fluid {
-            (read(i, link.upstream), q)
+            (value(slots.at_neighbour(i, link.upstream as usize, c)), q)
         } else {
             (gi, half)
         };
         two * q_eff * gi + (T::one() - two * q_eff) * upstream - T::of(6.0) * w * rho * cu
     } else {
-        let gk = read(k, c);
+        let gk = if link.upstream != NO_UPSTREAM {
+            value(slots.at_neighbour(k, c, link.upstream as usize))
+        } else {
+            value(slots.at(k, c))
+        };
         gi / (two * q) + (two * q - T::one()) / (two * q) * gk - T::of(3.0) * w * rho * cu / q
     };
     // Momentum carried into the wall by g_i* and back out by the reflected population; see the
@@ -154,13 +173,14 @@ unsafe fn fixed_link<T: Real, S: Slots>(
         return [0.0; 4];
     }
     // SAFETY: per the contract, the link's reads lie in the lattice and no thread writes them.
-    let read = |i: usize, cell: u32| unsafe { *ptr.get().add(slots.at(i, cell as usize)) };
+    let value = |k: usize| unsafe { *ptr.get().add(k) };
     let upstream_fluid = link.upstream != NO_UPSTREAM && !solid[link.upstream as usize];
-    let drho = || density_deviation(read, link.cell);
-    let (reflected, f) = reflect(link, upstream_fluid, read, drho, rho0);
+    let drho = || density_deviation_of(value, slots, link.cell);
+    let (reflected, f) = reflect(link, upstream_fluid, slots, value, drho, rho0);
     let k = OPPOSITE[link.dir as usize];
+    let target = slots.at_neighbour(k, link.target as usize, link.cell as usize);
     // SAFETY: per the contract, the target slot is owned by this link alone.
-    unsafe { *ptr.get().add(slots.at(k, link.target as usize)) = reflected };
+    unsafe { *ptr.get().add(target) = reflected };
     f
 }
 
@@ -290,8 +310,9 @@ pub fn bounce_back_fixed_links<T: Real, S: Slots>(
                 // SAFETY: as in `bounce_back_links`: the run's links are checked fixed links
                 // (`FixedLinks::new` made the run from them, link `at` from `cell` into
                 // `target + j`), each reading its fluid cell and writing its own target slot.
-                let gi = unsafe { *ptr.get().add(slots.at(i, cell)) };
-                unsafe { *ptr.get().add(slots.at(k, (r.target + j) as usize)) = gi };
+                let target = (r.target + j) as usize;
+                let gi = unsafe { *ptr.get().add(slots.at_neighbour(i, cell, target)) };
+                unsafe { *ptr.get().add(slots.at_neighbour(k, target, cell)) = gi };
                 let m = (gi + gi).as_f64();
                 [
                     (m * ci[0]) as f32,
@@ -332,7 +353,7 @@ pub fn bounce_back_moving_links<T: Real, S: Slots>(
     reflected.resize(links.len(), T::zero());
     {
         let g: &[T] = g;
-        let read = |i: usize, cell: u32| g[slots.at(i, cell as usize)];
+        let value = |k: usize| g[k];
         links
             .par_chunks(DENSITY_RUN)
             .zip(reflected.par_chunks_mut(DENSITY_RUN))
@@ -345,12 +366,14 @@ pub fn bounce_back_moving_links<T: Real, S: Slots>(
                     if let Some(ahead) = links.get(j + DENSITY_AHEAD)
                         && !known.holds(ahead.cell)
                     {
-                        for d in 0..Q {
-                            prefetch_line(&g[slots.at(d, ahead.cell as usize)]);
+                        for k in slots.of_cell(ahead.cell as usize) {
+                            prefetch_line(&g[k]);
                         }
                     }
-                    let drho = || known.of(link.cell, || density_deviation(read, link.cell));
-                    (*r, *f) = reflect(link, link.upstream != NO_UPSTREAM, read, drho, rho0);
+                    let sum = || density_deviation_of(value, slots, link.cell);
+                    let drho = || known.of(link.cell, sum);
+                    let upstream_fluid = link.upstream != NO_UPSTREAM;
+                    (*r, *f) = reflect(link, upstream_fluid, slots, value, drho, rho0);
                 }
             });
     }
@@ -362,14 +385,13 @@ pub fn bounce_back_moving_links<T: Real, S: Slots>(
         .zip(reflected.par_iter())
         .with_min_len(8192)
         .for_each(|(link, r)| {
+            let k = OPPOSITE[link.dir as usize];
+            let target = slots.at_neighbour(k, link.target as usize, link.cell as usize);
             // SAFETY: checked moving links have distinct (cell, direction) pairs, so distinct
             // target slots (target, opposite direction), each written by one link alone; every
             // read of the lattice happened in the phase above; indices were range-checked with
             // the links.
-            unsafe {
-                *ptr.get()
-                    .add(slots.at(OPPOSITE[link.dir as usize], link.target as usize)) = *r
-            };
+            unsafe { *ptr.get().add(target) = *r };
         });
 }
 
@@ -586,7 +608,8 @@ mod tests {
         let read = |i: usize, cell: u32| g0[slots.at(i, cell as usize)];
         for (k, link) in links.iter().enumerate() {
             let drho = || density_deviation(read, link.cell);
-            let (r, f) = reflect(link, link.upstream != NO_UPSTREAM, read, drho, 1.0);
+            let value = |k: usize| g0[k];
+            let (r, f) = reflect(link, link.upstream != NO_UPSTREAM, &slots, value, drho, 1.0);
             assert_eq!(
                 f.map(f32::to_bits),
                 forces[k].map(f32::to_bits),

@@ -28,6 +28,15 @@ use rayon::prelude::*;
 pub trait Slots: Copy + Send + Sync {
     /// The index of f*_i(`cell`).
     fn at(&self, i: usize, cell: usize) -> usize;
+    /// The indices of all 19 f*_i(`cell`), in direction order: `at` for each direction, which an
+    /// arrangement may form more cheaply for one cell at once.
+    #[inline(always)]
+    fn of_cell(&self, cell: usize) -> [usize; Q] {
+        std::array::from_fn(|i| self.at(i, cell))
+    }
+    /// `at(i, cell)` where `neighbour`, the cell at `cell` + c_i (wrapped), is known, as a link
+    /// knows its target and its upstream cell: no coordinates to form.
+    fn at_neighbour(&self, i: usize, cell: usize, neighbour: usize) -> usize;
     /// The values of the lattice these slots lie in, for its users to assert: every slot of a
     /// cell of the grid is below it.
     fn lattice_len(&self) -> usize;
@@ -63,6 +72,10 @@ impl Slots for Aligned {
     fn at(&self, i: usize, cell: usize) -> usize {
         i * self.stride + cell
     }
+    #[inline(always)]
+    fn at_neighbour(&self, i: usize, cell: usize, _: usize) -> usize {
+        self.at(i, cell)
+    }
     fn lattice_len(&self) -> usize {
         Q * self.stride
     }
@@ -91,6 +104,32 @@ impl Slots for Swapped {
     #[inline(always)]
     fn at(&self, i: usize, cell: usize) -> usize {
         OPPOSITE[i] * self.stride + self.grid.neighbours(cell, C[i])[0]
+    }
+    #[inline(always)]
+    fn at_neighbour(&self, i: usize, _: usize, neighbour: usize) -> usize {
+        OPPOSITE[i] * self.stride + neighbour
+    }
+    /// The cell's coordinates found once (one division) for its 19 neighbours, not once each:
+    /// the moving links sum a cell's 19 populations for its density.
+    #[inline(always)]
+    fn of_cell(&self, cell: usize) -> [usize; Q] {
+        let g = &self.grid;
+        let [x, y, z] = g.coords(cell);
+        // The coordinate one back, here and one on along an axis of `n` cells, wrapped.
+        let around = |v: usize, n: usize| {
+            [
+                if v == 0 { n - 1 } else { v - 1 },
+                v,
+                if v + 1 == n { 0 } else { v + 1 },
+            ]
+        };
+        let (xs, ys, zs) = (around(x, g.nx), around(y, g.ny), around(z, g.nz));
+        let mut out = [0; Q];
+        each!(i {
+            let [cx, cy, cz] = C[i].map(|c| (c + 1) as usize);
+            out[i] = OPPOSITE[i] * self.stride + g.index(xs[cx], ys[cy], zs[cz]);
+        });
+        out
     }
     fn lattice_len(&self) -> usize {
         Q * self.stride
@@ -519,5 +558,28 @@ mod tests {
         }
         align(&grid, &mut g);
         assert_eq!(g, before, "the exchange is its own inverse");
+    }
+
+    /// A cell's 19 slots formed at once, and each formed from its neighbour, are its slots one
+    /// by one, in both arrangements, for every cell of a grid whose every axis wraps (and one of
+    /// two cells, where one back and one on are the same cell).
+    #[test]
+    fn a_cells_slots_at_once_or_from_its_neighbours_are_its_slots_one_by_one() {
+        for grid in [Grid::new(5, 4, 3), Grid::new(2, 3, 1)] {
+            let stride = super::super::direction_stride(grid.cells());
+            let aligned = Aligned::new(grid, stride);
+            let swapped = Swapped::new(grid, stride);
+            for c in 0..grid.cells() {
+                let one_by_one: [usize; Q] = std::array::from_fn(|i| swapped.at(i, c));
+                assert_eq!(swapped.of_cell(c), one_by_one, "swapped, cell {c}");
+                let one_by_one: [usize; Q] = std::array::from_fn(|i| aligned.at(i, c));
+                assert_eq!(aligned.of_cell(c), one_by_one, "aligned, cell {c}");
+                for (i, ci) in C.iter().enumerate() {
+                    let next = grid.neighbours(c, *ci)[0];
+                    assert_eq!(swapped.at_neighbour(i, c, next), swapped.at(i, c));
+                    assert_eq!(aligned.at_neighbour(i, c, next), aligned.at(i, c));
+                }
+            }
+        }
     }
 }
