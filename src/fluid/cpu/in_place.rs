@@ -254,7 +254,7 @@ row_in_place_for!(
 );
 
 /// Where the cells of one row read their populations, and so write them: f_i of cell x lies at
-/// `read[i] + x - shift[i]`, with x - shift[i] wrapped into the row. Aligned: f*_i(x - c_i) at
+/// `read[i] + x - shift[i]`, with `x - shift[i]` wrapped into the row. Aligned: f*_i(x - c_i) at
 /// (x - c_i, i), in the source row of direction i, the two-lattice kernel's pull; swapped: at
 /// (x, opposite(i)), in the row itself, unshifted. Either way f*_i(x) goes where f_opposite(i)(x)
 /// came from: aligned, (x + c_i, opposite(i)) is (x - c_opposite(i), opposite(i)); swapped,
@@ -417,14 +417,15 @@ unsafe fn whole_chunk<T: Real, K: ChunkCollision<T>, const L: usize>(
             }
         }
     });
+    // Kept lanes are computed from whatever their slots hold (every lane is computed alone) and
+    // then take back those slots' values, bit for bit, to be written again: f*_i of a lane goes
+    // where its f_opposite(i) was read, so it takes what the gather read there.
+    let read_in = keep.map(|_| *chunk);
     op.apply(chunk, base + start);
-    if let Some(keep) = keep {
-        // Kept lanes were computed from whatever their slots held (every lane is computed
-        // alone) and take back those slots' values, bit for bit, to be written again.
+    if let (Some(keep), Some(read_in)) = (keep, read_in) {
         for (l, _) in keep.iter().enumerate().filter(|(_, k)| **k) {
             for (i, ci) in chunk.iter_mut().enumerate() {
-                // SAFETY: a slot of cell start + l, in the lattice and this task's.
-                ci[l] = unsafe { *g.add(slots.at(OPPOSITE[i], start + l)) };
+                ci[l] = read_in[OPPOSITE[i]][l];
             }
         }
     }
