@@ -159,6 +159,24 @@ pub fn stream_collide_in_place<T: Real>(
     force: [T; 3],
     noise: Option<&StepNoise>,
 ) {
+    T::stream_collide_in_place_full(grid, solid, g, swapped, relax, rho0, force, noise);
+}
+
+/// The body of [`stream_collide_in_place`], which each precision's [`Real`] impl calls.
+#[expect(
+    clippy::too_many_arguments,
+    reason = "the inputs of `stream_collide_in_place`"
+)]
+pub(super) fn stream_collide_in_place_body<T: Real>(
+    grid: &Grid,
+    solid: &[bool],
+    g: &mut [T],
+    swapped: bool,
+    relax: &Relaxation,
+    rho0: T,
+    force: [T; 3],
+    noise: Option<&StepNoise>,
+) {
     assert_eq!(solid.len(), grid.cells(), "one solid flag per cell");
     stride_of(grid, g.len());
     struct InPlace<'a, T> {

@@ -99,9 +99,28 @@ pub trait Real:
         stores: stream_collide::Stores,
         noise: Option<&stream_collide::StepNoise>,
     );
+
+    /// The in-place kernel's one step in this precision (`in_place::stream_collide_in_place`),
+    /// compiled once in the library like [`Real::stream_collide_full`]: as a generic function
+    /// each test crate that steps a lattice in place compiled its own copies of its rows.
+    #[expect(
+        clippy::too_many_arguments,
+        reason = "the in-place kernel's inputs as in `in_place::stream_collide_in_place`"
+    )]
+    fn stream_collide_in_place_full(
+        grid: &Grid,
+        solid: &[bool],
+        g: &mut [Self],
+        swapped: bool,
+        relax: &Relaxation,
+        rho0: Self,
+        force: [Self; 3],
+        noise: Option<&stream_collide::StepNoise>,
+    );
 }
 
-/// The body of both impls' [`Real::stream_collide_full`].
+/// The bodies of both impls' [`Real::stream_collide_full`] and
+/// [`Real::stream_collide_in_place_full`].
 macro_rules! stream_collide_full_in {
     ($t:ty) => {
         #[inline(never)]
@@ -118,6 +137,22 @@ macro_rules! stream_collide_full_in {
         ) {
             stream_collide::stream_collide_full(
                 grid, solid, src, dst, relax, rho0, force, stores, noise,
+            );
+        }
+
+        #[inline(never)]
+        fn stream_collide_in_place_full(
+            grid: &Grid,
+            solid: &[bool],
+            g: &mut [$t],
+            swapped: bool,
+            relax: &Relaxation,
+            rho0: $t,
+            force: [$t; 3],
+            noise: Option<&stream_collide::StepNoise>,
+        ) {
+            in_place::stream_collide_in_place_body(
+                grid, solid, g, swapped, relax, rho0, force, noise,
             );
         }
     };
