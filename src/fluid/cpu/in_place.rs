@@ -15,10 +15,11 @@
 
 use super::collide_lanes::{Chunk, ChunkCollision};
 use super::stream_collide::{
-    Isa, PREFETCH_AHEAD, StepNoise, WithOperator, count_set, prefetch_lines, with_operator,
+    Isa, PREFETCH_AHEAD, StepNoise, WithOperator, count_set, prefetch_lines, source_rows,
+    with_operator,
 };
 use super::{Real, SharedMut, stride_of};
-use crate::fluid::{Grid, Relaxation, wrap};
+use crate::fluid::{Grid, Relaxation};
 use crate::lattice::{C, OPPOSITE, Q};
 use rayon::prelude::*;
 
@@ -286,24 +287,16 @@ struct RowSlots {
 impl RowSlots {
     #[inline(always)]
     fn of(grid: &Grid, stride: usize, swapped: bool, row: usize) -> Self {
-        let (nx, ny, nz) = (grid.nx, grid.ny, grid.nz);
-        let mut read = [0; Q];
+        let nx = grid.nx;
         let mut shift = [0; Q];
-        if swapped {
-            each!(i {
-                read[i] = OPPOSITE[i] * stride + nx * row;
-            });
+        let read = if swapped {
+            std::array::from_fn(|i| OPPOSITE[i] * stride + nx * row)
         } else {
-            // The nine source rows y - c_y, z - c_z, as the two-lattice kernel forms them.
-            let (y, z) = (row % ny, row / ny);
-            let sy = [1i64, 0, -1].map(|c| wrap(y as i64 - c, ny));
-            let sz = [1i64, 0, -1].map(|c| wrap(z as i64 - c, nz));
             each!(i {
-                let (cy, cz) = ((1 - C[i][1]) as usize, (1 - C[i][2]) as usize);
-                read[i] = i * stride + nx * (sy[cy] + ny * sz[cz]);
                 shift[i] = C[i][0] as isize;
             });
-        }
+            source_rows(grid, stride, row)
+        };
         Self { read, shift, nx }
     }
 
@@ -438,9 +431,9 @@ unsafe fn whole_chunk<T: Real, K: ChunkCollision<T>, const L: usize>(
     // Kept lanes are computed from whatever their slots hold (every lane is computed alone) and
     // then take back those slots' values, bit for bit, to be written again: f*_i of a lane goes
     // where its f_opposite(i) was read, so it takes what the gather read there.
-    let read_in = keep.map(|_| *chunk);
+    let kept = keep.map(|keep| (keep, *chunk));
     op.apply(chunk, base + start);
-    if let (Some(keep), Some(read_in)) = (keep, read_in) {
+    if let Some((keep, read_in)) = kept {
         for (l, _) in keep.iter().enumerate().filter(|(_, k)| **k) {
             for (i, ci) in chunk.iter_mut().enumerate() {
                 ci[l] = read_in[OPPOSITE[i]][l];

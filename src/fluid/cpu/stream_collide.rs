@@ -445,23 +445,9 @@ fn stream_collide_row<T: Real, K: ChunkCollision<T>, const L: usize>(
     row: usize,
     streaming: bool,
 ) {
-    let (nx, ny, nz) = (grid.nx, grid.ny, grid.nz);
+    let nx = grid.nx;
     let stride = stride_of(grid, src.len());
-    let y = row % ny;
-    let z = row / ny;
-    // Start of the source row of each direction, wrapped periodically in y and z (`wrap` compares
-    // where a remainder would divide: two divisions per direction and row were 7 % of a 96^3 step).
-    // A direction's source row is one of nine, y - c_y and z - c_z for c_y, c_z in {1, 0, -1},
-    // so the wraps and products are formed for those nine and each direction picks its own
-    // (what a row costs beyond its chunks fell from 764 to 627 instructions; callgrind, 48^3 f32
-    // BGK on AVX2).
-    let sy = [1i64, 0, -1].map(|c| wrap(y as i64 - c, ny));
-    let sz = [1i64, 0, -1].map(|c| wrap(z as i64 - c, nz));
-    let rows: [[usize; 3]; 3] = sz.map(|sz| sy.map(|sy| nx * (sy + ny * sz)));
-    let mut src_row = [0usize; Q];
-    each!(i {
-        src_row[i] = i * stride + rows[(1 - C[i][2]) as usize][(1 - C[i][1]) as usize];
-    });
+    let src_row = source_rows(grid, stride, row);
     let base = nx * row;
     let dst_ptr = out.get() as *const T;
     let mut g: Chunk<T, L> = [[T::zero(); L]; Q];
@@ -531,6 +517,27 @@ fn stream_collide_row<T: Real, K: ChunkCollision<T>, const L: usize>(
         }
         x0 += L;
     }
+}
+
+/// The start of the source row of each direction for row `row` (y = row % ny, z = row / ny) of
+/// a lattice whose runs are `stride` apart: direction i's row y - c_y, z - c_z, wrapped
+/// periodically, in run i. The pull of both kernels reads a cell's f_i there, at x - c_x.
+/// `wrap` compares where a remainder would divide (two divisions per direction and row were 7 %
+/// of a 96^3 step), and the nine rows (c_y, c_z in {1, 0, -1}) are formed once for the 19
+/// directions to pick from (what a row costs beyond its chunks fell from 764 to 627
+/// instructions; callgrind, 48^3 f32 BGK on AVX2).
+#[inline(always)]
+pub(super) fn source_rows(grid: &Grid, stride: usize, row: usize) -> [usize; Q] {
+    let (nx, ny, nz) = (grid.nx, grid.ny, grid.nz);
+    let (y, z) = (row % ny, row / ny);
+    let sy = [1i64, 0, -1].map(|c| wrap(y as i64 - c, ny));
+    let sz = [1i64, 0, -1].map(|c| wrap(z as i64 - c, nz));
+    let rows: [[usize; 3]; 3] = sz.map(|sz| sy.map(|sy| nx * (sy + ny * sz)));
+    let mut src_row = [0usize; Q];
+    each!(i {
+        src_row[i] = i * stride + rows[(1 - C[i][2]) as usize][(1 - C[i][1]) as usize];
+    });
+    src_row
 }
 
 /// Streams and collides one whole chunk of `L` cells: each direction is one copy, and every cell
