@@ -407,8 +407,55 @@ unsafe fn whole_chunk<T: Real, K: ChunkCollision<T>, const L: usize>(
     base: usize,
     keep: Option<&[bool; L]>,
 ) {
-    let (first, last) = (start == 0, start + L == slots.nx);
+    // Only the row's first and last chunks have a lane that wraps: the others are gathered and
+    // scattered with no test of it.
+    let edge = start == 0 || start + L == slots.nx;
+    // SAFETY (both): the caller's contract.
+    unsafe {
+        if edge {
+            gather::<T, L, true>(chunk, g, slots, start);
+        } else {
+            gather::<T, L, false>(chunk, g, slots, start);
+        }
+    }
+    // Kept lanes are computed from whatever their slots hold (every lane is computed alone) and
+    // then take back those slots' values, bit for bit, to be written again: f*_i of a lane goes
+    // where its f_opposite(i) was read, so it takes what the gather read there.
+    let kept = keep.map(|keep| (keep, *chunk));
+    op.apply(chunk, base + start);
+    if let Some((keep, read_in)) = kept {
+        for (l, _) in keep.iter().enumerate().filter(|(_, k)| **k) {
+            for (i, ci) in chunk.iter_mut().enumerate() {
+                ci[l] = read_in[OPPOSITE[i]][l];
+            }
+        }
+    }
+    // SAFETY: the slots gathered above.
+    unsafe {
+        if edge {
+            scatter::<T, L, true>(chunk, g, slots, start);
+        } else {
+            scatter::<T, L, false>(chunk, g, slots, start);
+        }
+    }
+}
+
+/// Reads the whole chunk of `L` cells from `start` (see `whole_chunk`), each direction as one
+/// run; with `EDGE` the chunk may be the row's first or last, whose lane that wraps is read
+/// alone, without it the chunk must be neither.
+///
+/// # Safety
+/// As `whole_chunk`.
+#[inline(always)]
+unsafe fn gather<T: Real, const L: usize, const EDGE: bool>(
+    chunk: &mut Chunk<T, L>,
+    g: *mut T,
+    slots: &RowSlots,
+    start: usize,
+) {
     let (read, shift, nx) = (&slots.read, &slots.shift, slots.nx);
+    let (first, last) = (EDGE && start == 0, EDGE && start + L == nx);
+    debug_assert!(EDGE || (start != 0 && start + L != nx));
     each!(i {
         let from = (read[i] + start).wrapping_add_signed(-shift[i]);
         prefetch_lines::<T, L>(g.wrapping_add(from + PREFETCH_AHEAD), None);
@@ -428,20 +475,23 @@ unsafe fn whole_chunk<T: Real, K: ChunkCollision<T>, const L: usize>(
             }
         }
     });
-    // Kept lanes are computed from whatever their slots hold (every lane is computed alone) and
-    // then take back those slots' values, bit for bit, to be written again: f*_i of a lane goes
-    // where its f_opposite(i) was read, so it takes what the gather read there.
-    let kept = keep.map(|keep| (keep, *chunk));
-    op.apply(chunk, base + start);
-    if let Some((keep, read_in)) = kept {
-        for (l, _) in keep.iter().enumerate().filter(|(_, k)| **k) {
-            for (i, ci) in chunk.iter_mut().enumerate() {
-                ci[l] = read_in[OPPOSITE[i]][l];
-            }
-        }
-    }
+}
+
+/// Writes the collided chunk back into the slots `gather` read it from: f*_i goes where
+/// f_opposite(i) came from, with the same wrapped lane. `EDGE` as in `gather`.
+///
+/// # Safety
+/// As `whole_chunk`.
+#[inline(always)]
+unsafe fn scatter<T: Real, const L: usize, const EDGE: bool>(
+    chunk: &Chunk<T, L>,
+    g: *mut T,
+    slots: &RowSlots,
+    start: usize,
+) {
+    let (read, shift, nx) = (&slots.read, &slots.shift, slots.nx);
+    let (first, last) = (EDGE && start == 0, EDGE && start + L == nx);
     each!(i {
-        // f*_i goes where f_opposite(i) came from, with the same wrapped lane.
         let o = OPPOSITE[i];
         let to = (read[o] + start).wrapping_add_signed(-shift[o]);
         // SAFETY: the slots read above, as said there.
