@@ -9,7 +9,8 @@
 //! allocated: at least [`MIN_EDGE`] cells a side, 32-bit cell indices, and the memory the two
 //! population lattices need within what this process may still allocate.
 
-use crate::fluid::cpu::CpuFluid;
+use crate::fluid::cpu::stream_collide::Stores;
+use crate::fluid::cpu::{CpuFluid, Real};
 use crate::fluid::gpu::{GpuDevice, GpuFluid, Storage};
 use crate::fluid::{Collision, FluidError, FluidSetup, FluidSolver, Grid, Relaxation};
 use crate::lattice::Q;
@@ -297,22 +298,40 @@ impl Runner {
         backend: BenchBackend,
         setup: FluidSetup,
         workgroup: Option<u32>,
+        stores: Option<Stores>,
     ) -> Result<Self, FluidError> {
-        let mut runner = Self::open_default(backend, setup)?;
+        let mut runner = Self::open_default(backend, setup, stores)?;
         if let (Runner::Gpu(g), Some(w)) = (&mut runner, workgroup) {
             g.set_stream_workgroup(w)?;
         }
         Ok(runner)
     }
 
-    fn open_default(backend: BenchBackend, setup: FluidSetup) -> Result<Self, FluidError> {
+    /// The backend on `setup`, a CPU one writing its lattice with `stores` when given (otherwise
+    /// [`Stores::for_this_machine`]).
+    fn open_default(
+        backend: BenchBackend,
+        setup: FluidSetup,
+        stores: Option<Stores>,
+    ) -> Result<Self, FluidError> {
+        fn cpu<T: Real>(
+            backend: BenchBackend,
+            setup: FluidSetup,
+            stores: Option<Stores>,
+        ) -> Result<Runner, FluidError> {
+            let mut fluid = CpuFluid::<T>::with_streaming(setup, backend.streaming())?;
+            if let Some(stores) = stores {
+                fluid.set_stores(stores);
+            }
+            Ok(Runner::Cpu(Box::new(fluid)))
+        }
         Ok(match backend {
-            BenchBackend::CpuF32 | BenchBackend::CpuF32InPlace => Runner::Cpu(Box::new(
-                CpuFluid::<f32>::with_streaming(setup, backend.streaming())?,
-            )),
-            BenchBackend::CpuF64 | BenchBackend::CpuF64InPlace => Runner::Cpu(Box::new(
-                CpuFluid::<f64>::with_streaming(setup, backend.streaming())?,
-            )),
+            BenchBackend::CpuF32 | BenchBackend::CpuF32InPlace => {
+                cpu::<f32>(backend, setup, stores)?
+            }
+            BenchBackend::CpuF64 | BenchBackend::CpuF64InPlace => {
+                cpu::<f64>(backend, setup, stores)?
+            }
             BenchBackend::Gpu
             | BenchBackend::GpuF16
             | BenchBackend::GpuInPlace
@@ -361,11 +380,21 @@ pub fn measure(
     warmup_steps: usize,
     min_seconds: f64,
 ) -> Result<BenchRow, BenchError> {
-    measure_workgroup(backend, size, collision, warmup_steps, min_seconds, None)
+    measure_workgroup(
+        backend,
+        size,
+        collision,
+        warmup_steps,
+        min_seconds,
+        None,
+        None,
+    )
 }
 
 /// [`measure`], with a GPU backend's stream-collide in workgroups of `workgroup` threads (its
-/// adapter's default when `None`); a workgroup for a CPU backend is refused.
+/// adapter's default when `None`) and a CPU backend's lattice written with `stores` (the
+/// machine's choice, [`Stores::for_this_machine`], when `None`); a workgroup for a CPU backend
+/// and stores for a GPU one are refused.
 pub fn measure_workgroup(
     backend: BenchBackend,
     size: [usize; 3],
@@ -373,6 +402,7 @@ pub fn measure_workgroup(
     warmup_steps: usize,
     min_seconds: f64,
     workgroup: Option<u32>,
+    stores: Option<Stores>,
 ) -> Result<BenchRow, BenchError> {
     check_grid(backend, size)?;
     if workgroup.is_some() && !backend.is_gpu() {
@@ -380,6 +410,15 @@ pub fn measure_workgroup(
             size,
             reason: format!(
                 "a workgroup size applies to the GPU backends only, not {}",
+                backend.name()
+            ),
+        });
+    }
+    if stores.is_some() && backend.is_gpu() {
+        return Err(BenchError::Invalid {
+            size,
+            reason: format!(
+                "the choice of stores applies to the CPU backends only, not {}",
                 backend.name()
             ),
         });
@@ -394,7 +433,7 @@ pub fn measure_workgroup(
     }
     let setup = scene(size, collision);
     let cells = setup.grid.cells();
-    let mut runner = Runner::open(backend, setup, workgroup)?;
+    let mut runner = Runner::open(backend, setup, workgroup, stores)?;
     runner.run(warmup_steps.max(1))?;
     // Calibrate a batch to about a tenth of the measurement, then run whole batches.
     let t = Instant::now();

@@ -60,12 +60,18 @@ fn dispatch(cli: Cli) -> Result<()> {
             scene,
             steps,
             workgroup,
+            stores,
         } => match scene {
             Some(_) if !workgroup.is_empty() => {
                 bail!("--workgroup times the fluid box; it cannot be combined with --scene")
             }
+            Some(_) if stores.is_some() => {
+                bail!("--stores times the fluid box; it cannot be combined with --scene")
+            }
             Some(scene) => run_scene_bench(backend, &scene, steps),
-            None => run_bench(backend, size, collision, seconds, roofline, workgroup),
+            None => run_bench(
+                backend, size, collision, seconds, roofline, workgroup, stores,
+            ),
         },
         Command::Study { which } => study(which),
     }

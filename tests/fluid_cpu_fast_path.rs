@@ -312,3 +312,59 @@ fn streaming_stores_match_cached_stores_in_f32() {
 fn streaming_stores_match_cached_stores_in_f64() {
     streaming_stores_match_cached_stores::<f64>();
 }
+
+/// The CPU backend written with non-temporal stores steps to the populations it steps to with
+/// cached ones, bit for bit, with its stream-collide left running on the thread pool between
+/// steps (the stores of one task must be fenced before the next reads them): a lattice whose rows
+/// are whole chunks, so that every full chunk takes the streaming path, with a solid block, a
+/// body force and a flow from random populations, 12 steps. In place there is no write-allocate
+/// to skip and the backend reports cached stores whatever it is asked.
+#[test]
+fn the_cpu_backend_steps_alike_with_either_stores() {
+    use ciliasim::fluid::cpu::CpuFluid;
+    use ciliasim::fluid::gpu::Streaming;
+    use ciliasim::fluid::{FluidSetup, FluidSolver};
+    let grid = Grid::new(32, 6, 5);
+    let n = grid.cells();
+    let solid: Vec<bool> = (0..n).map(|c| grid.coords(c) == [9, 2, 3]).collect();
+    let mut rng = Rng(41);
+    let start: Vec<f64> = random_lattice::<f64>(n, &mut rng);
+    let run = |streaming: Streaming, stores: Stores| {
+        let mut fluid = CpuFluid::<f32>::with_streaming(
+            FluidSetup {
+                grid,
+                solid: solid.clone(),
+                relaxation: operators()[1],
+                rho0: 1.0,
+                body_force: [1e-4, -2e-5, 0.0],
+            },
+            streaming,
+        )
+        .expect("mask matches grid");
+        fluid.set_stores(stores);
+        fluid
+            .set_populations(&start)
+            .expect("populations of the grid");
+        for _ in 0..12 {
+            fluid.step().expect("steps");
+        }
+        (
+            fluid.uses_streaming_stores(),
+            fluid.populations().expect("populations"),
+        )
+    };
+    let (cached_used, cached) = run(Streaming::TwoLattices, Stores::Cached);
+    let (streaming_used, streamed) = run(Streaming::TwoLattices, Stores::Streaming);
+    assert!(!cached_used);
+    assert_eq!(streaming_used, cfg!(target_arch = "x86_64"));
+    assert_eq!(cached.len(), streamed.len());
+    for (k, (a, b)) in cached.iter().zip(&streamed).enumerate() {
+        assert_eq!(
+            a.to_bits(),
+            b.to_bits(),
+            "value {k}: {a} cached, {b} streaming"
+        );
+    }
+    let (in_place_used, _) = run(Streaming::InPlace, Stores::Streaming);
+    assert!(!in_place_used);
+}

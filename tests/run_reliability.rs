@@ -392,7 +392,8 @@ fn bench_refuses_an_empty_or_a_huge_grid_before_allocating() {
 
 /// `bench --workgroup` takes powers of two for the GPU: a word, a workgroup for a CPU backend, a
 /// size no adapter runs, a list long enough to set the run's length, and a combination with
-/// `--scene` are refused with what is allowed, before anything is timed. (A size the adapter
+/// `--scene` are refused with what is allowed, before anything is timed; so are stores that are
+/// neither kind, and stores with `--scene`. (A size the adapter
 /// refuses is `tests/gpu_workgroup.rs`'s case.)
 #[test]
 fn bench_refuses_workgroups_it_cannot_run() {
@@ -416,6 +417,15 @@ fn bench_refuses_workgroups_it_cannot_run() {
         ),
         (
             vec!["--scene", "configs/default.toml", "--workgroup", "64"],
+            "cannot be combined with --scene",
+        ),
+        // The CPU's stores: one of two words, for the fluid box alone.
+        (
+            vec!["--backend", "cpu-f32", "--stores", "fast"],
+            "the stores are `cached` or `streaming`",
+        ),
+        (
+            vec!["--scene", "configs/default.toml", "--stores", "cached"],
             "cannot be combined with --scene",
         ),
     ] {

@@ -91,6 +91,11 @@ pub(crate) enum Command {
         /// adapter's default; `all` for 32,64,128,256.
         #[arg(long, value_delimiter = ',')]
         workgroup: Vec<String>,
+        /// CPU backends with two lattices: write the lattice with `cached` or `streaming`
+        /// (non-temporal) stores instead of the machine's choice (streaming on a core with
+        /// AVX-512 for lattices of 256 MiB and more, cached otherwise); the values are the same.
+        #[arg(long)]
+        stores: Option<String>,
     },
     /// Run a study of the numerics: `accuracy` runs reference problems across resolution, wall
     /// scheme, collision operator, precision, substeps, surface weighting and backend, and writes

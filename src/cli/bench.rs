@@ -30,9 +30,17 @@ pub(crate) fn run_bench(
     seconds: f64,
     roofline: bool,
     workgroups: Vec<String>,
+    stores: Option<String>,
 ) -> Result<()> {
     use ciliasim::bench::{BenchBackend, BenchConfig, BenchRow};
+    use ciliasim::fluid::cpu::stream_collide::Stores;
     let workgroups = parse_workgroups(&workgroups)?;
+    let stores = match stores.as_deref() {
+        None => None,
+        Some("cached") => Some(Stores::Cached),
+        Some("streaming") => Some(Stores::Streaming),
+        Some(other) => bail!("--stores {other:?}: the stores are `cached` or `streaming`"),
+    };
     use ciliasim::fluid::Collision;
     let mut cfg = BenchConfig::default();
     if !backends.is_empty() {
@@ -48,6 +56,12 @@ pub(crate) fn run_bench(
         bail!(
             "--workgroup sizes the GPU's stream-collide kernel and applies to the GPU backends \
              only; none of the backends benchmarked is one (add --backend gpu)"
+        );
+    }
+    if stores.is_some() && cfg.backends.iter().all(|b| b.is_gpu()) {
+        bail!(
+            "--stores chooses how the CPU backends write their lattice; none of the backends \
+             benchmarked is one (add --backend cpu-f32)"
         );
     }
     if !sizes.is_empty() {
@@ -133,6 +147,7 @@ pub(crate) fn run_bench(
                         cfg.warmup_steps,
                         cfg.min_seconds,
                         workgroup,
+                        stores.filter(|_| !backend.is_gpu()),
                     )
                     .with_context(|| format!("benchmark of {} at {size:?}", backend.name()))?;
                     let bw = if backend.is_gpu() { gpu_bw } else { cpu_bw };

@@ -63,6 +63,7 @@ use std::ops::ControlFlow;
 use std::sync::Arc;
 use std::sync::mpsc;
 use std::time::Instant;
+use stream_collide::Stores;
 
 /// The floating-point types the CPU backend runs in.
 pub trait Real:
@@ -237,6 +238,11 @@ pub struct CpuFluid<T: Real> {
     /// In place: whether `current` is swapped (after an odd number of steps since it was last
     /// aligned); never with two lattices.
     swapped: bool,
+    /// How a two-lattice step writes `next` ([`Stores::for_this_machine`] unless set).
+    stores: Stores,
+    /// Whether those stores are non-temporal ones here (`stores` asks for them and the layout
+    /// allows them), found when `stores` is set, while `next` is at hand.
+    streaming_stores: bool,
     links: bounce_back_links::FixedLinks,
     forces: Vec<LinkForce>,
     moving: CheckedLinks,
@@ -287,6 +293,7 @@ struct StreamCollide<T: Real> {
     lattices: Lattices<T>,
     streaming: Streaming,
     swapped: bool,
+    stores: Stores,
     relaxation: Relaxation,
     rho0: T,
     force: [T; 3],
@@ -302,7 +309,7 @@ impl<T: Real> StreamCollide<T> {
         } = self.lattices;
         match self.streaming {
             Streaming::TwoLattices => {
-                stream_collide::stream_collide_with_noise(
+                T::stream_collide_full(
                     &self.grid,
                     &self.solid,
                     &current,
@@ -310,6 +317,7 @@ impl<T: Real> StreamCollide<T> {
                     &self.relaxation,
                     self.rho0,
                     self.force,
+                    self.stores,
                     self.noise.as_ref(),
                 );
                 std::mem::swap(&mut current, &mut next);
@@ -361,6 +369,23 @@ impl<T: Real> CpuFluid<T> {
         Self::with_streaming(setup, Streaming::TwoLattices)
     }
 
+    /// How a two-lattice step writes its lattice from now on (the values are the same either
+    /// way; [`Stores::for_this_machine`] is the default). In place every store goes to a line the
+    /// step has just read, so there is no write-allocate to skip and the choice changes nothing.
+    pub fn set_stores(&mut self, stores: Stores) {
+        self.settle();
+        self.stores = stores;
+        self.streaming_stores = self.streaming == Streaming::TwoLattices
+            && stream_collide::uses_streaming_stores(&self.grid, &self.next, stores);
+    }
+
+    /// Whether a step writes its lattice with non-temporal stores: with two lattices, when
+    /// [`CpuFluid::set_stores`] (or the default) asks for them and the layout allows them
+    /// ([`stream_collide::uses_streaming_stores`]).
+    pub fn uses_streaming_stores(&self) -> bool {
+        self.streaming_stores
+    }
+
     /// A fluid at rest at the rest density, in the lattices `streaming` keeps.
     pub fn with_streaming(setup: FluidSetup, streaming: Streaming) -> Result<Self, FluidError> {
         let n = setup.grid.cells();
@@ -378,7 +403,7 @@ impl<T: Real> CpuFluid<T> {
                 want: n,
             });
         }
-        Ok(Self {
+        let mut fluid = Self {
             grid: setup.grid,
             fixed_solid: setup.solid.clone(),
             solid_ahead: setup.solid.clone(),
@@ -393,6 +418,8 @@ impl<T: Real> CpuFluid<T> {
             }),
             streaming,
             swapped: false,
+            stores: Stores::Cached,
+            streaming_stores: false,
             links: bounce_back_links::FixedLinks::default(),
             forces: Vec::new(),
             moving: CheckedLinks::default(),
@@ -408,7 +435,11 @@ impl<T: Real> CpuFluid<T> {
             in_flight: false,
             done: mpsc::sync_channel(1),
             waits: HostWaits::default(),
-        })
+        };
+        fluid.set_stores(Stores::for_this_machine(
+            Q * stride * std::mem::size_of::<T>(),
+        ));
+        Ok(fluid)
     }
 
     /// Waits for the stream-collide in flight, if any, and takes its lattices back; a panic in
@@ -577,8 +608,13 @@ impl<T: Real> CpuFluid<T> {
 impl<T: Real> FluidSolver for CpuFluid<T> {
     fn describe(&self) -> String {
         let lattices = self.streaming.described();
+        let stores = if self.uses_streaming_stores() {
+            ", non-temporal stores"
+        } else {
+            ""
+        };
         format!(
-            "cpu ({}{lattices}, {} threads, {})",
+            "cpu ({}{lattices}, {} threads, {}{stores})",
             T::NAME,
             rayon::current_num_threads(),
             stream_collide::Isa::described()
@@ -703,6 +739,7 @@ impl<T: Real> FluidSolver for CpuFluid<T> {
             },
             streaming: self.streaming,
             swapped: self.swapped,
+            stores: self.stores,
             relaxation: self.relaxation,
             rho0: T::of(self.rho0),
             force: self.body_force.map(T::of),

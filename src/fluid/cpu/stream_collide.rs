@@ -26,11 +26,14 @@ use rayon::prelude::*;
 
 /// How `stream_collide` writes the destination lattice; the values stored are the same either way.
 ///
-/// Cached stores are the default everywhere. Non-temporal stores skip the read of each line that
-/// a cached store makes first (write-allocate), which gained 3-15 % in f32 on lattices of 1 GB and
-/// more on an Intel core with AVX-512, but halved the rate on the 2-core AMD EPYC (Zen 3, KVM) of
-/// the README's later measurements, at every size and in both precisions (192^3 f32 BGK: 132
-/// MLUPS cached, 67 streaming); `benches/fluid_throughput.rs` times both on the machine at hand.
+/// Non-temporal stores skip the read of each line that a cached store makes first
+/// (write-allocate): 2 x 19 values of traffic a cell update instead of 3 x 19. Whether that pays
+/// depends on the core. Measured with `cargo bench --bench fluid_throughput -- stores` (192^3 BGK,
+/// the same kernel and values, only the stores differ): on the 2-core AMD EPYC Zen 3 (AVX2, KVM)
+/// of the README's earlier measurements they halved the rate at every size and in both
+/// precisions (f32 132 MLUPS cached, 67 streaming); on a 2-core AMD EPYC with AVX-512 (Zen 4, KVM)
+/// they raised it (f32 133 -> 163, f64 62 -> 110); on an Intel core with AVX-512 they gained
+/// 3-15 % in f32 on lattices of 1 GB and more. [`Stores::for_this_machine`] picks by that.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum Stores {
     /// Ordinary cached stores everywhere.
@@ -38,6 +41,34 @@ pub enum Stores {
     Cached,
     /// Non-temporal stores wherever the layout allows them.
     Streaming,
+}
+
+/// A lattice of at least this many bytes is written with non-temporal stores where the core
+/// takes them well ([`Stores::for_this_machine`]): below it a step's lattice may still be in the
+/// caches when the next step reads it, which a non-temporal store would have sent to memory.
+pub const STREAMING_MIN_BYTES: usize = 256 << 20;
+
+impl Stores {
+    /// The stores the CPU backend writes a lattice of `lattice_bytes` bytes with: non-temporal
+    /// ones on an x86-64 core with AVX-512 (every core measured that has it gained by them, the
+    /// one measured without lost half its rate) for lattices past the caches
+    /// ([`STREAMING_MIN_BYTES`]), cached ones otherwise.
+    pub fn for_this_machine(lattice_bytes: usize) -> Self {
+        #[cfg(target_arch = "x86_64")]
+        if lattice_bytes >= STREAMING_MIN_BYTES && std::arch::is_x86_feature_detected!("avx512f") {
+            return Self::Streaming;
+        }
+        let _ = lattice_bytes;
+        Self::Cached
+    }
+
+    /// The name `ciliasim bench --stores` takes.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Cached => "cached",
+            Self::Streaming => "streaming",
+        }
+    }
 }
 
 /// Streams and collides every fluid cell of `src` into `dst`, with cached stores.
