@@ -76,7 +76,9 @@ pub(crate) enum Command {
         #[arg(long, default_value_t = 3.0)]
         seconds: f64,
         /// Measure the memory bandwidth first (a triad on the CPU, a copy kernel on the GPU
-        /// adapter) and print each row's MLUPS against the roofline it implies.
+        /// adapter) and print each row's MLUPS against the roofline it implies; each CPU row
+        /// against a triad taken right after it (its GB/s in the last column), as a shared
+        /// machine's memory is not as fast from one minute to the next.
         #[arg(long)]
         roofline: bool,
         /// Instead of the fluid box: time a scene's whole coupled step (no output) on each

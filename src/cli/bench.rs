@@ -23,6 +23,9 @@ pub(crate) fn run_scene_bench(
     Ok(())
 }
 
+/// Seconds of the triad `bench --roofline` takes after each CPU row (at most the row's own).
+const ROW_TRIAD_SECONDS: f64 = 1.0;
+
 pub(crate) fn run_bench(
     backends: Vec<String>,
     sizes: Vec<usize>,
@@ -128,7 +131,11 @@ pub(crate) fn run_bench(
     println!(
         "{}{}",
         BenchRow::HEADER,
-        if roofline { "  roofline  % of it" } else { "" }
+        if roofline {
+            "  roofline  % of it  triad GB/s"
+        } else {
+            ""
+        }
     );
     for &size in &cfg.sizes {
         for &collision in &cfg.collisions {
@@ -150,11 +157,27 @@ pub(crate) fn run_bench(
                         stores.filter(|_| !backend.is_gpu()),
                     )
                     .with_context(|| format!("benchmark of {} at {size:?}", backend.name()))?;
+                    // The memory of a shared machine is not as fast from one minute to the
+                    // next (its triad moved by half within an hour here): each CPU row is set
+                    // against a triad taken right after it, beside the first one.
+                    if cpu_bw.is_some() && !backend.is_gpu() {
+                        cpu_bw = Some(
+                            ciliasim::bench::cpu_triad_bandwidth(
+                                ciliasim::bench::TRIAD_ARRAY_BYTES,
+                                ROW_TRIAD_SECONDS.min(seconds),
+                            )
+                            .context("the CPU triad")?,
+                        );
+                    }
                     let bw = if backend.is_gpu() { gpu_bw } else { cpu_bw };
                     match bw {
                         Some(bw) => {
                             let top = ciliasim::bench::roofline_mlups(bw, backend.value_bytes());
-                            println!("{row}  {top:>8.1}  {:>6.1} %", 100.0 * row.mlups / top);
+                            println!(
+                                "{row}  {top:>8.1}  {:>6.1} %  {:>10.1}",
+                                100.0 * row.mlups / top,
+                                bw / 1e9
+                            );
                         }
                         None => println!("{row}"),
                     }
