@@ -45,7 +45,9 @@ pub enum Stores {
 
 /// A lattice of at least this many bytes is written with non-temporal stores where the core
 /// takes them well ([`Stores::for_this_machine`]): below it a step's lattice may still be in the
-/// caches when the next step reads it, which a non-temporal store would have sent to memory.
+/// caches when the next step reads it, which a non-temporal store would have sent to memory. On
+/// the AVX-512 machine measured, a 67 MB lattice lost by them and from 311 MB on none did; in
+/// between the noise decided, so the edge is a choice inside that range (README).
 pub const STREAMING_MIN_BYTES: usize = 256 << 20;
 
 impl Stores {
