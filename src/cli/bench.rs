@@ -40,9 +40,10 @@ pub(crate) fn run_bench(
     let workgroups = parse_workgroups(&workgroups)?;
     let stores = match stores.as_deref() {
         None => None,
-        Some("cached") => Some(Stores::Cached),
-        Some("streaming") => Some(Stores::Streaming),
-        Some(other) => bail!("--stores {other:?}: the stores are `cached` or `streaming`"),
+        Some(word) => Some(Stores::from_name(word).ok_or_else(|| {
+            let [a, b] = Stores::ALL.map(Stores::name);
+            anyhow::anyhow!("--stores {word:?}: the stores are `{a}` or `{b}`")
+        })?),
     };
     use ciliasim::fluid::Collision;
     let mut cfg = BenchConfig::default();

@@ -64,12 +64,20 @@ impl Stores {
         Self::Cached
     }
 
+    /// Both kinds, as `ciliasim bench --stores` lists them.
+    pub const ALL: [Self; 2] = [Self::Cached, Self::Streaming];
+
     /// The name `ciliasim bench --stores` takes.
     pub fn name(self) -> &'static str {
         match self {
             Self::Cached => "cached",
             Self::Streaming => "streaming",
         }
+    }
+
+    /// The kind named `word` ([`Stores::name`]), if any.
+    pub fn from_name(word: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|s| s.name() == word)
     }
 }
 
