@@ -268,6 +268,16 @@ pub fn triangle_crossings_by_lines(
 }
 
 impl SegmentCache {
+    /// Asks for the first cache lines of the segment list (a heap block of its own, cold after
+    /// the stream-collide has passed through the caches) ahead of its test.
+    pub fn prefetch(&self) {
+        // Segments are 40 bytes: every other one starts a new 64-byte line, and a triangle of
+        // the deposition cell has about six.
+        for s in self.segments.iter().step_by(2).take(6) {
+            crate::fluid::prefetch_line(s);
+        }
+    }
+
     /// Finds the segments that pass within `margin` of `t` (a superset, see
     /// [`triangle_crossings_by_lines`]) and starting in the box of every start corner of the
     /// triangles within `margin` of it, sorted in the full scan's order.

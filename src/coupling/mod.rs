@@ -62,7 +62,7 @@ mod test_rng {
 }
 
 use crate::fluid::links::{Layout, StaticWalls};
-use crate::fluid::{COVERED, Grid, Link, NO_UPSTREAM, NodeChange, UNCOVERED};
+use crate::fluid::{COVERED, Grid, Link, NO_UPSTREAM, NodeChange, UNCOVERED, prefetch_line};
 use crate::lattice::C;
 use cover::{ColumnHit, Covered, cover_body};
 use geometry::Triangle;
@@ -70,7 +70,7 @@ use glam::DVec3;
 use line_scan::{LineScratch, SegmentCache, triangle_crossings_by_lines};
 use rayon::prelude::*;
 use std::collections::HashMap;
-use surface_links::{Crossing, CrossingTable, PartBounds, TABLE_PARTS, key};
+use surface_links::{Crossing, CrossingTable, PartBounds, TABLE_PARTS, index_steps, key};
 
 /// A surface point: the three nodes of the triangle it lies on and its barycentric weights.
 #[derive(Clone, Copy, Debug, PartialEq, Default)]
@@ -225,6 +225,15 @@ fn copy_runs<T: Copy + Send + Sync>(
 /// Runs copied by one task of [`copy_runs`]: a run holds the links of 2,048 crossings, about half
 /// of which enter a body, so some 8,000 links (250 KiB) a task.
 const JOIN_MIN_RUNS: usize = 8;
+
+/// How many triangles ahead the line scan asks for a triangle's segment list, and how many
+/// crossings ahead the link assembly asks for the upstream cell's entries. Each list and each
+/// upstream entry was a cache miss where it was first read (a fifth of the line scan's samples
+/// fell on the first read of a list). On the deposition cell (one thread, three alternated runs,
+/// each stage against the cover and the table's fill in the same run, as the machine's speed
+/// moved by a third between runs): the line scan 9-13 % faster, the assembly 15-20 %.
+const SEGMENTS_AHEAD: usize = 6;
+const UPSTREAM_AHEAD: usize = 8;
 
 /// The coupling stage: owns its scratch between steps, so a step allocates nothing once warm.
 pub struct Coupling {
@@ -539,10 +548,12 @@ impl Coupling {
                 // A list found for another triangle is still a valid one (see
                 // `triangle_crossings_by_lines`), so a chunk that changes keeps its lists.
                 scratch.segments.resize_with(to - from, Default::default);
-                for (t, segments) in triangles[body as usize][from..to]
-                    .iter()
-                    .zip(&mut scratch.segments)
-                {
+                for k in 0..to - from {
+                    if let Some(ahead) = scratch.segments.get(k + SEGMENTS_AHEAD) {
+                        ahead.prefetch();
+                    }
+                    let t = &triangles[body as usize][from + k];
+                    let segments = &mut scratch.segments[k];
                     triangle_crossings_by_lines(
                         layout,
                         body,
@@ -583,6 +594,7 @@ impl Coupling {
         let (fixed_solid, cover, table) = (&self.fixed_solid, &self.cover.slot, &self.table);
         let obstacle_q = &self.obstacle_q;
         let is_fluid = |cell: usize| fluid_cell(fixed_solid, cover, cell);
+        let step = index_steps(grid.nx, grid.ny);
         self.assembly[..parts]
             .par_iter_mut()
             .zip(self.runs.par_iter())
@@ -592,7 +604,17 @@ impl Coupling {
                 run.links.clear();
                 run.owners.clear();
                 run.shadowed = 0;
-                for c in crossings {
+                for (j, c) in crossings.iter().enumerate() {
+                    // The upstream cell's entries of a crossing further on, which the table's
+                    // `contains` and the cover are asked about below: its index step back
+                    // (where it wraps, a wrong cell is asked for, which costs only the fetch).
+                    if let Some(a) = crossings.get(j + UPSTREAM_AHEAD).filter(|a| a.entering) {
+                        let up = (a.cell() as usize).wrapping_sub(step[a.dir()] as usize);
+                        table.prefetch(up);
+                        if let Some(s) = cover.get(up) {
+                            prefetch_line(s);
+                        }
+                    }
                     let cell = c.cell() as usize;
                     if !c.entering || !is_fluid(cell) {
                         continue;

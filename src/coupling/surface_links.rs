@@ -153,9 +153,7 @@ pub fn triangle_crossings(
             }
         }
     }
-    let step: [isize; Q] = std::array::from_fn(|i| {
-        C[i][0] as isize + ni as isize * (C[i][1] as isize + nj as isize * C[i][2] as isize)
-    });
+    let step = index_steps(ni, nj);
     let project = t.projector();
     // A node farther than the longest link (sqrt 2) from the plane crosses it along no link.
     let reach = t.normal.length() * std::f64::consts::SQRT_2;
@@ -179,6 +177,14 @@ pub fn triangle_crossings(
         }
     }
     debug_assert!(out.iter().all(|c| c.dir() < Q));
+}
+
+/// The change of a cell's index along each lattice velocity in a box whose rows hold `ni` cells
+/// and whose layers `nj` rows (away from its faces, where nothing wraps).
+pub(super) fn index_steps(ni: usize, nj: usize) -> [isize; Q] {
+    std::array::from_fn(|i| {
+        C[i][0] as isize + ni as isize * (C[i][1] as isize + nj as isize * C[i][2] as isize)
+    })
 }
 
 /// The nearest crossing per (cell, direction), indexed per cell, kept in [`TABLE_PARTS`] parts by
@@ -361,6 +367,15 @@ impl CrossingTable {
     /// Whether any crossing cuts the link (cell, dir). The cell must lie in the lattice.
     pub fn contains(&self, key: u64) -> bool {
         self.head[(key >> 5) as usize].dirs & (1 << (key & 31)) != 0
+    }
+
+    /// Asks for the index entry of `cell` ahead of a [`CrossingTable::contains`] of it (nothing
+    /// for a cell beyond the lattice).
+    #[inline]
+    pub fn prefetch(&self, cell: usize) {
+        if let Some(e) = self.head.get(cell) {
+            prefetch_line(e);
+        }
     }
 
     /// The kept crossings of part `p` (below [`TABLE_PARTS`]), in first-seen order; empty before

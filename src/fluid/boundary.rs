@@ -6,7 +6,7 @@
 //! after [`validate_node_changes`]. Every check costs time proportional to the list, never to the
 //! grid. This file computes no physics.
 
-use super::{FluidError, Grid, Link, NO_UPSTREAM, NodeChange, UNCOVERED};
+use super::{FluidError, Grid, Link, NO_UPSTREAM, NodeChange, UNCOVERED, prefetch_line};
 use crate::fluid::COVERED;
 use crate::lattice::{C, Q};
 use rayon::prelude::*;
@@ -146,6 +146,16 @@ impl MovingLinkChecker {
             .with_min_len(4)
             .find_map_first(|(k, block)| {
                 block.iter().enumerate().find_map(|(j, l)| {
+                    // The duplicate bits of a link further on, and its upstream cell's mask
+                    // entry: cache misses where they are read (`NO_UPSTREAM` asks for nothing).
+                    if let Some(a) = block.get(j + CHECK_AHEAD) {
+                        if let Some(b) = seen.get(a.cell as usize) {
+                            prefetch_line(b);
+                        }
+                        if let Some(b) = solid.get(a.upstream as usize) {
+                            prefetch_line(b);
+                        }
+                    }
                     if let Err(e) = check_link(grid, solid, k * BLOCK + j, l) {
                         return Some(e);
                     }
@@ -190,6 +200,11 @@ impl MovingLinkChecker {
         Ok(())
     }
 }
+
+/// How many links ahead the moving links' check asks for what it reads at random. On the
+/// deposition cell (one thread, three alternated runs, against stages it does not touch in the
+/// same runs) the upload of the moving boundary, this check most of it, took a fifth less time.
+const CHECK_AHEAD: usize = 8;
 
 /// Links per task of a parallel copy (256 KiB).
 const PARALLEL_COPY_MIN: usize = 8192;
