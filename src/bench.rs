@@ -558,6 +558,8 @@ pub struct SceneBenchRow {
     pub ms_per_step: f64,
     /// The stage split over the timed steps.
     pub stages: crate::sim::StageTimes,
+    /// The coupling stage's own split over the timed steps, for a scene with coupled bodies.
+    pub coupling: Option<crate::coupling::CouplingTimes>,
     /// Wall time per step of the fluid alone (the periodic box of `measure`), milliseconds: the
     /// mean of `fluid_only_around`.
     pub fluid_only_ms: f64,
@@ -590,7 +592,11 @@ impl std::fmt::Display for SceneBenchRow {
             self.fluid_only_around[1],
             100.0 * self.coupled_ratio(),
             self.stages.report()
-        )
+        )?;
+        if let Some(c) = &self.coupling {
+            write!(f, "\n  {}", c.report(self.stages.steps))?;
+        }
+        Ok(())
     }
 }
 
@@ -648,6 +654,7 @@ pub fn measure_scene(
     let wait = |sim: &mut crate::sim::Simulation| sim.fluid_mut().finish();
     wait(&mut sim)?;
     let before = sim.stage_times();
+    let coupling_before = sim.coupling_times();
     let start = Instant::now();
     for _ in 0..steps {
         sim.step().map_err(|e| err(e.to_string()))?;
@@ -656,6 +663,10 @@ pub fn measure_scene(
     let seconds = start.elapsed().as_secs_f64();
     sim.guard().map_err(|e| err(e.to_string()))?;
     let stages = sim.stage_times().since(&before);
+    let coupling = sim
+        .coupling_times()
+        .zip(coupling_before)
+        .map(|(now, then)| now.since(&then));
     let device = sim.device();
     drop(sim);
     let after_ms = fluid_only_ms(&measure(backend, size, collision, 3, fluid_seconds)?);
@@ -667,6 +678,7 @@ pub fn measure_scene(
         steps,
         ms_per_step: seconds * 1e3 / steps as f64,
         stages,
+        coupling,
         fluid_only_ms: 0.5 * (before_ms + after_ms),
         fluid_only_around: [before_ms, after_ms],
     })

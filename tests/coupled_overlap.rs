@@ -54,6 +54,33 @@ fn run(streaming: Streaming, overlap: bool) -> (Outcome, HostWaits, StageTimes) 
         }
     }
     let (waits, times) = (sim.fluid().host_waits(), sim.stage_times());
+    // The coupling's own split is of time inside its stage: its parts, one after the other
+    // within each update, add up to no more than the stage, and each ran every step (a body
+    // moves every step of the beat).
+    let parts = sim.coupling_times().expect("coupled");
+    assert_eq!(
+        parts.updates, STEPS,
+        "{streaming:?}, overlap {overlap}: {parts:?}"
+    );
+    assert!(
+        parts.total() <= times.coupling,
+        "{streaming:?}, overlap {overlap}: the parts {:?} against the stage's {:?}",
+        parts.total(),
+        times.coupling
+    );
+    for (name, d) in [
+        ("checks", parts.checks),
+        ("cover", parts.cover),
+        ("line scan", parts.line_scan),
+        ("table", parts.table),
+        ("assembly", parts.assembly),
+        ("join", parts.join),
+    ] {
+        assert!(
+            d > std::time::Duration::ZERO,
+            "{streaming:?}: no time in the {name}"
+        );
+    }
     let mut link_forces = Vec::new();
     sim.fluid_mut()
         .link_forces(&mut link_forces)

@@ -82,7 +82,8 @@ pub(crate) enum Command {
         #[arg(long)]
         roofline: bool,
         /// Instead of the fluid box: time a scene's whole coupled step (no output) on each
-        /// backend, with its stage split and the fluid-only rate of the same grid.
+        /// backend, with its stage split (and the coupling's own: cover, line scan, table,
+        /// assembly, join) and the fluid-only rate of the same grid.
         #[arg(long)]
         scene: Option<PathBuf>,
         /// Timed steps of `--scene` (after 20 warm-up steps).

@@ -70,6 +70,7 @@ use glam::DVec3;
 use line_scan::{LineScratch, SegmentCache, triangle_crossings_by_lines};
 use rayon::prelude::*;
 use std::collections::HashMap;
+use std::time::{Duration, Instant};
 use surface_links::{Crossing, CrossingTable, PartBounds, TABLE_PARTS, index_steps, key};
 
 /// A surface point: the three nodes of the triangle it lies on and its barycentric weights.
@@ -137,6 +138,62 @@ pub struct CouplingStats {
     pub links: usize,
     /// Links dropped because a fixed wall was nearer.
     pub shadowed_by_walls: usize,
+}
+
+/// Wall-clock time in each part of [`Coupling::update`] since the coupling was built, for
+/// reports: the split of the stepper's coupling stage.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct CouplingTimes {
+    /// Updates timed (those in which some body moved).
+    pub updates: u64,
+    /// The nodes' checks (range, motion, extent) and the triangles at the new positions.
+    pub checks: Duration,
+    /// The covered cells and the node changes.
+    pub cover: Duration,
+    /// The crossings of every triangle (the line scan), sorted by the table's parts.
+    pub line_scan: Duration,
+    /// The table of nearest crossings filled.
+    pub table: Duration,
+    /// The links made from the kept crossings, run by run.
+    pub assembly: Duration,
+    /// The runs' links and owners joined into the step's lists.
+    pub join: Duration,
+}
+
+impl CouplingTimes {
+    /// The time spent between `earlier` and `self`, two readings of one coupling.
+    pub fn since(&self, earlier: &CouplingTimes) -> CouplingTimes {
+        CouplingTimes {
+            updates: self.updates.saturating_sub(earlier.updates),
+            checks: self.checks.saturating_sub(earlier.checks),
+            cover: self.cover.saturating_sub(earlier.cover),
+            line_scan: self.line_scan.saturating_sub(earlier.line_scan),
+            table: self.table.saturating_sub(earlier.table),
+            assembly: self.assembly.saturating_sub(earlier.assembly),
+            join: self.join.saturating_sub(earlier.join),
+        }
+    }
+
+    /// The parts added up.
+    pub fn total(&self) -> Duration {
+        self.checks + self.cover + self.line_scan + self.table + self.assembly + self.join
+    }
+
+    /// The parts in milliseconds per step over `steps` steps.
+    pub fn report(&self, steps: u64) -> String {
+        let per = |d: Duration| d.as_secs_f64() * 1e3 / steps.max(1) as f64;
+        format!(
+            "coupling per step: checks {:.3} ms, cover {:.3} ms, line scan {:.3} ms, table {:.3} \
+             ms, assembly {:.3} ms, join {:.3} ms ({} of {steps} steps moved a body)",
+            per(self.checks),
+            per(self.cover),
+            per(self.line_scan),
+            per(self.table),
+            per(self.assembly),
+            per(self.join),
+            self.updates
+        )
+    }
 }
 
 /// Covered cells of the last update, indexed per cell.
@@ -266,6 +323,7 @@ pub struct Coupling {
     previous: Vec<Vec<DVec3>>,
     links_changed: bool,
     stats: CouplingStats,
+    times: CouplingTimes,
 }
 
 impl Coupling {
@@ -312,6 +370,7 @@ impl Coupling {
             previous: Vec::new(),
             links_changed: false,
             stats: CouplingStats::default(),
+            times: CouplingTimes::default(),
         }
     }
 
@@ -339,6 +398,11 @@ impl Coupling {
         self.stats
     }
 
+    /// The time in each part of the updates so far.
+    pub fn times(&self) -> CouplingTimes {
+        self.times
+    }
+
     /// The cells the bodies cover now (after the last update or restore): solid for the fluid
     /// step that follows, besides the fixed solids.
     pub fn covered_cells(&self) -> usize {
@@ -348,6 +412,7 @@ impl Coupling {
     /// Rebuilds the node changes and links for the bodies at the start of a step.
     pub fn update(&mut self, bodies: &[BodySurface]) -> Result<(), CouplingError> {
         assert_eq!(bodies.len(), self.names.len(), "one surface per named body");
+        let start = Instant::now();
         self.changes.clear();
         self.change_owners.clear();
         let mut moved = false;
@@ -369,8 +434,12 @@ impl Coupling {
                     .map(|t| Triangle::new(t.map(|i| body.positions[i as usize]), *t)),
             );
         }
+        let covering = Instant::now();
+        self.times.checks += covering - start;
         self.update_cover(bodies);
+        self.times.cover += covering.elapsed();
         self.update_links(bodies);
+        self.times.updates += 1;
         Ok(())
     }
 
@@ -526,6 +595,7 @@ impl Coupling {
     /// the table of nearest crossings, its parts in parallel.
     fn update_links(&mut self, bodies: &[BodySurface]) {
         const CHUNK: usize = 256;
+        let start = Instant::now();
         self.work.clear();
         for (b, tris) in self.triangles.iter().enumerate() {
             for from in (0..tris.len()).step_by(CHUNK) {
@@ -565,10 +635,13 @@ impl Coupling {
                 }
                 scratch.bounds = partition.sort(&mut scratch.out, &mut scratch.spare);
             });
+        let filling = Instant::now();
+        self.times.line_scan += filling - start;
         let chunks = &self.chunks[..parts];
         self.table.fill(cells, |p| {
             chunks.iter().map(move |c| c.bounds.of(&c.out, p))
         });
+        self.times.table += filling.elapsed();
         self.assemble_links(bodies);
     }
 
@@ -577,6 +650,7 @@ impl Coupling {
     /// are then joined in order, so the list is the one a single pass would make.
     fn assemble_links(&mut self, bodies: &[BodySurface]) {
         const RUN: usize = 2048;
+        let start = Instant::now();
         self.runs.clear();
         for p in 0..TABLE_PARTS {
             let n = self.table.part(p).len();
@@ -645,11 +719,14 @@ impl Coupling {
                     run.owners.push(c.owner);
                 }
             });
+        let joining = Instant::now();
+        self.times.assembly += joining - start;
         let runs = &self.assembly[..parts];
         self.stats.shadowed_by_walls = runs.iter().map(|r| r.shadowed).sum();
         join_runs(runs, |r| &r.links, &mut self.links);
         join_runs(runs, |r| &r.owners, &mut self.link_owners);
         self.stats.links = self.links.len();
+        self.times.join += joining.elapsed();
     }
 
     /// Fluid cells whose neighbour along some direction is covered by a body but that have no

@@ -425,6 +425,11 @@ impl Simulation {
         self.coupling.as_ref().map(|c| c.coupling.stats())
     }
 
+    /// The split of the coupling stage's time so far, for a scene with coupled bodies.
+    pub fn coupling_times(&self) -> Option<crate::coupling::CouplingTimes> {
+        self.coupling.as_ref().map(|c| c.coupling.times())
+    }
+
     /// Everything needed to continue this run later: populations, step and body states, with a
     /// copy of the populations held (for tests and tools; a run writes its checkpoints through
     /// [`Simulation::with_checkpoint_out`], which holds none).
